@@ -1,0 +1,1 @@
+"""rclpy node shells of pam_control: I/O, parameters and timing around the pure core."""

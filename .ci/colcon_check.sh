@@ -27,7 +27,7 @@ git -C "$repo" ls-files -z | (cd "$repo" && xargs -0 tar -cf - --) | tar -xf - -
 
 cd "$ws"
 unset PYTHONPATH AMENT_PREFIX_PATH COLCON_PREFIX_PATH
-"$ws/venv/bin/colcon" build --event-handlers console_cohesion+ --base-paths src >"$ws/build.log" 2>&1 \
+"$ws/venv/bin/colcon" build --base-paths src >"$ws/build.log" 2>&1 \
   || { tail -n 60 "$ws/build.log"; echo "colcon check: FAILED (colcon build)"; exit 1; }
 
 fail=0

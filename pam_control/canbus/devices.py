@@ -1,0 +1,577 @@
+"""Emulated CAN I/O modules of the fake rig: a valve module and a potentiometer ADC module.
+
+The emulators host a *plant* (duck-typed; in the fake rig a
+``pam_control.rig.cosim.RealtimeRig``) and answer on a python-can bus exactly as the
+modules specified in ``msg_docs/can_protocol.md`` would::
+
+    plant.set_valve_setpoints(p1_pa, p2_pa, at=t)   # valve RPDO1 received
+    plant.measured_pressures(at=t) -> (p1_pa, p2_pa) # valve TPDO1 on SYNC
+    plant.sample_adc(at=t) -> int                    # ADC TPDO1 on SYNC / RTR
+
+``t`` is the ``time.monotonic()`` instant of the event: the python-can timestamp of the
+frame that caused it (``time.time()`` at send on the ``virtual`` interface, at reception
+on SocketCAN) converted with a :class:`~pam_control.canbus.bus.Timebase` whose offset is
+measured once when the host starts; a frame without timestamp uses "now". A plant
+method without an ``at`` parameter is called without it.
+
+Threading: a :class:`DeviceHost` serves any number of modules from **one bus and one
+thread** (receive, decode, dispatch, heartbeat and RPDO-deadline timers, all sends). Use
+``DeviceHost.for_plant(bus, plant, cfg)`` for the fake rig. A single module can also be run
+alone with its own ``start()``/``stop()`` (it then creates its own host); two modules run
+that way need two Bus objects, since two threads reading one Bus would steal each
+other's frames.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, Protocol, TypeVar
+
+import can
+
+from pam_control.canbus.bus import Timebase, make_message
+from pam_control.canbus.codec import (
+    ADC_STATUS_MODULE_SEQ,
+    ADC_STATUS_ON_REQUEST,
+    ADC_STATUS_OVERRANGE,
+    ADC_STATUS_SENSOR_FAULT,
+    EMCY_ERROR_RESET,
+    EMCY_RPDO_TIMEOUT,
+    NMT_ENTER_PRE_OPERATIONAL,
+    NMT_RESET_COMMUNICATION,
+    NMT_RESET_NODE,
+    NMT_START,
+    NMT_STOP,
+    STATE_BOOTUP,
+    STATE_OPERATIONAL,
+    STATE_PRE_OPERATIONAL,
+    STATE_STOPPED,
+    VALVE_STATUS_P1_CLAMPED,
+    VALVE_STATUS_P2_CLAMPED,
+    VALVE_STATUS_RPDO_TIMEOUT,
+    VALVE_STATUS_SAFE_OUTPUT,
+    VALVE_STATUS_SENSOR_FAULT,
+    AdcRequest,
+    CanConfig,
+    FrameDecoder,
+    Nmt,
+    Record,
+    Sync,
+    ValveSetpoints,
+    encode_adc_sample,
+    encode_emcy,
+    encode_heartbeat,
+    encode_valve_status,
+)
+
+__all__ = ["AdcModuleEmulator", "DeviceHost", "Plant", "ValveModuleEmulator"]
+
+_log = logging.getLogger(__name__)
+_INF = math.inf
+_T = TypeVar("_T", bound="_ModuleEmulator")
+
+
+class Plant(Protocol):
+    """What the emulators need from the rig (``at`` = monotonic event time, s)."""
+
+    def set_valve_setpoints(self, p1_pa: float, p2_pa: float, at: float | None = None) -> None:
+        """Command both regulators (gauge Pa) from instant ``at`` on."""
+
+    def measured_pressures(self, at: float | None = None) -> tuple[float, float]:
+        """Return the regulators' outlet pressure readings (gauge Pa) at ``at``."""
+
+    def sample_adc(self, at: float | None = None) -> int:
+        """Return the potentiometer ADC counts sampled at ``at``."""
+
+
+def _with_at(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Return ``fn`` if it takes ``at=``, else a wrapper that drops it."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return fn
+    if any(p.name == "at" or p.kind is p.VAR_KEYWORD for p in params):
+        return fn
+
+    def call(*args: Any, at: float | None = None) -> Any:
+        return fn(*args)
+
+    return call
+
+
+class _ModuleEmulator:
+    """NMT slave + heartbeat producer common to both modules (runs on a host's thread)."""
+
+    kind = "module"
+
+    def __init__(self, bus: can.BusABC, plant: Any, cfg: CanConfig | None, node_id: int) -> None:
+        self.bus = bus
+        self.plant = plant
+        self.cfg = cfg if cfg is not None else CanConfig()
+        self.node_id = node_id
+        self.state = STATE_BOOTUP
+        self.handled = 0
+        self.ignored = 0
+        self.sent = 0
+        self.errors = 0
+        self._next_hb = _INF
+        self._host: DeviceHost | None = None
+        self._own_host: DeviceHost | None = None
+
+    # --- public -------------------------------------------------------------------------
+    @property
+    def nmt_state(self) -> int:
+        """Current NMT state (``STATE_*``)."""
+        return self.state
+
+    def start(self) -> None:
+        """Run this module alone on its own host thread (see module docstring)."""
+        if self._own_host is not None:
+            return
+        if self._host is not None:
+            raise RuntimeError(f"{self.kind} module is served by a DeviceHost; start that")
+        self._own_host = DeviceHost([self])
+        self._own_host.start()
+
+    def stop(self) -> None:
+        """Stop the module's own host (joins its thread; applies the safe output)."""
+        host, self._own_host = self._own_host, None
+        if host is not None:
+            host.stop()
+            self._host = None
+
+    def stats(self) -> dict[str, int]:
+        """Return counters: handled, ignored, sent, errors, state."""
+        return {
+            "state": self.state,
+            "handled": self.handled,
+            "ignored": self.ignored,
+            "sent": self.sent,
+            "errors": self.errors,
+        }
+
+    # --- host interface ---------------------------------------------------------------------
+    def _send(self, frame: tuple[int, bytes]) -> None:
+        assert self._host is not None
+        if self._host._send(frame[0], frame[1]):
+            self.sent += 1
+
+    def _boot(self, now: float) -> None:
+        """Power-on / NMT reset: safe outputs, boot-up message, pre-op (or autostart)."""
+        self.state = STATE_BOOTUP
+        self._on_leave_operational(now)
+        self._send(encode_heartbeat(self.cfg, self.node_id, STATE_BOOTUP))
+        period = self.cfg.heartbeat_period_s
+        self._next_hb = now + period if period > 0 else _INF
+        self._set_state(STATE_OPERATIONAL if self.cfg.autostart else STATE_PRE_OPERATIONAL, now)
+
+    def _set_state(self, new: int, now: float) -> None:
+        old, self.state = self.state, new
+        if old == STATE_OPERATIONAL and new != STATE_OPERATIONAL:
+            self._on_leave_operational(now)
+        elif new == STATE_OPERATIONAL and old != STATE_OPERATIONAL:
+            self._on_enter_operational(now)
+
+    def _on_enter_operational(self, now: float) -> None:
+        pass
+
+    def _on_leave_operational(self, now: float) -> None:
+        pass
+
+    def _shutdown(self, now: float) -> None:
+        self._on_leave_operational(now)
+
+    def _nmt(self, rec: Nmt, now: float) -> bool:
+        if rec.node_id not in (0, self.node_id):
+            return False
+        cmd = rec.command
+        if cmd in (NMT_RESET_NODE, NMT_RESET_COMMUNICATION):
+            self._boot(now)
+        elif cmd == NMT_START:
+            self._set_state(STATE_OPERATIONAL, now)
+        elif cmd == NMT_STOP:
+            self._set_state(STATE_STOPPED, now)
+        elif cmd == NMT_ENTER_PRE_OPERATIONAL:
+            self._set_state(STATE_PRE_OPERATIONAL, now)
+        return True
+
+    def _poll(self, now: float) -> None:
+        if now >= self._next_hb:
+            self._send(encode_heartbeat(self.cfg, self.node_id, self.state))
+            period = self.cfg.heartbeat_period_s
+            self._next_hb += period
+            if self._next_hb <= now:
+                self._next_hb = now + period
+
+    def _next_deadline(self) -> float:
+        return self._next_hb
+
+    def _on_record(self, rec: Record, t_event: float, now: float) -> None:
+        if type(rec) is Nmt:
+            ok = self._nmt(rec, now)
+        elif self.state != STATE_OPERATIONAL:
+            ok = False
+        else:
+            ok = self._on_pdo(rec, t_event, now)
+        if ok:
+            self.handled += 1
+        else:
+            self.ignored += 1
+
+    def _on_pdo(self, rec: Record, t_event: float, now: float) -> bool:
+        return False
+
+    def _fault(self, what: str, exc: BaseException) -> None:
+        self.errors += 1
+        log = _log.warning if self.errors == 1 else _log.debug
+        log("%s module %#x: %s failed: %s: %s", self.kind, self.node_id, what,
+            type(exc).__name__, exc)
+
+
+class ValveModuleEmulator(_ModuleEmulator):
+    """Two-channel pressure-regulator module (CiA 401 analog outputs), node ``valve_node_id``.
+
+    * RPDO1 (operational only): set pressures P1, P2, clamped to
+      ``[valve_p_min_pa, valve_p_max_pa]`` (clamp flagged in the status byte) and passed
+      to ``plant.set_valve_setpoints(p1, p2, at=<frame time>)``.
+    * TPDO1 on every SYNC (transmission type 1, operational only): measured outlet
+      pressures ``plant.measured_pressures(at=<SYNC time>)`` + status byte.
+    * Safe output ``valve_safe_pa`` on both channels at boot, on leaving operational
+      (NMT stop / pre-operational / reset), when no RPDO arrived for
+      ``valve_rpdo_timeout_s`` while operational (deadline monitoring starts with the first
+      RPDO after NMT start, as CiA 301 RPDO event timers do; before it the outputs are
+      already safe), and when the emulator stops. A timeout sends EMCY 0x8250 (if
+      ``emcy_enabled``); the next valid RPDO clears it with EMCY 0x0000.
+
+    Parameters
+    ----------
+    bus
+        python-can bus the module answers on.
+    plant
+        Object with ``set_valve_setpoints`` and ``measured_pressures`` (see :class:`Plant`).
+    cfg
+        Protocol configuration.
+    """
+
+    kind = "valve"
+
+    def __init__(self, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> None:
+        cfg = cfg if cfg is not None else CanConfig()
+        super().__init__(bus, plant, cfg, cfg.valve_node_id)
+        self._set = _with_at(plant.set_valve_setpoints)
+        self._meas = _with_at(plant.measured_pressures)
+        self.setpoints: tuple[float, float] = (cfg.valve_safe_pa, cfg.valve_safe_pa)
+        self.status = VALVE_STATUS_SAFE_OUTPUT
+        self.timeouts = 0
+        self._deadline = _INF
+
+    def _apply(self, p1: float, p2: float, at: float) -> None:
+        self.setpoints = (p1, p2)
+        try:
+            self._set(p1, p2, at=at)
+        except Exception as exc:  # noqa: BLE001 - a plant fault must not kill the bus thread
+            self._fault("set_valve_setpoints", exc)
+
+    def _apply_safe(self, now: float) -> None:
+        self._deadline = _INF
+        self.status = (self.status & VALVE_STATUS_RPDO_TIMEOUT) | VALVE_STATUS_SAFE_OUTPUT
+        safe = self.cfg.valve_safe_pa
+        self._apply(safe, safe, now)
+
+    def _on_leave_operational(self, now: float) -> None:
+        self._apply_safe(now)
+        self.status &= ~VALVE_STATUS_RPDO_TIMEOUT
+
+    def _shutdown(self, now: float) -> None:
+        self._apply_safe(now)
+
+    def _on_pdo(self, rec: Record, t_event: float, now: float) -> bool:
+        cls = type(rec)
+        if cls is Sync:
+            self._send_status(t_event)
+            return True
+        if cls is ValveSetpoints:
+            self._on_setpoints(rec, t_event)  # type: ignore[arg-type]
+            return True
+        return False
+
+    def _on_setpoints(self, rec: ValveSetpoints, t_event: float) -> None:
+        lo, hi = self.cfg.valve_p_min_pa, self.cfg.valve_p_max_pa
+        p1 = min(max(rec.p1_pa, lo), hi)
+        p2 = min(max(rec.p2_pa, lo), hi)
+        status = 0
+        if p1 != rec.p1_pa:
+            status |= VALVE_STATUS_P1_CLAMPED
+        if p2 != rec.p2_pa:
+            status |= VALVE_STATUS_P2_CLAMPED
+        if self.status & VALVE_STATUS_RPDO_TIMEOUT and self.cfg.emcy_enabled:
+            self._send(encode_emcy(self.cfg, self.node_id, EMCY_ERROR_RESET, 0))
+        self.status = status | (self.status & VALVE_STATUS_SENSOR_FAULT)
+        self._deadline = t_event + self.cfg.valve_rpdo_timeout_s
+        self._apply(p1, p2, t_event)
+
+    def _send_status(self, t_event: float) -> None:
+        status = self.status & ~VALVE_STATUS_SENSOR_FAULT
+        try:
+            m1, m2 = self._meas(at=t_event)
+            m1, m2 = float(m1), float(m2)
+        except Exception as exc:  # noqa: BLE001
+            self._fault("measured_pressures", exc)
+            m1 = m2 = math.nan
+        lim = 32767 * self.cfg.pressure_pa_per_count
+        out = []
+        for m in (m1, m2):
+            if not math.isfinite(m) or abs(m) > lim:
+                status |= VALVE_STATUS_SENSOR_FAULT
+                m = 0.0 if not math.isfinite(m) else math.copysign(lim, m)
+            out.append(m)
+        self.status = status
+        self._send(encode_valve_status(self.cfg, out[0], out[1], status))
+
+    def _poll(self, now: float) -> None:
+        super()._poll(now)
+        if now >= self._deadline and self.state == STATE_OPERATIONAL:
+            self.timeouts += 1
+            _log.warning("valve module %#x: no RPDO for %.3f s -> safe output %.0f Pa",
+                         self.node_id, self.cfg.valve_rpdo_timeout_s, self.cfg.valve_safe_pa)
+            self.status |= VALVE_STATUS_RPDO_TIMEOUT
+            self._apply_safe(now)
+            if self.cfg.emcy_enabled:
+                self._send(encode_emcy(self.cfg, self.node_id, EMCY_RPDO_TIMEOUT, 0x11))
+
+    def _next_deadline(self) -> float:
+        return min(self._next_hb, self._deadline)
+
+    def stats(self) -> dict[str, int]:
+        """Return counters (see base) plus ``timeouts`` and the current ``status`` byte."""
+        return {**super().stats(), "timeouts": self.timeouts, "status": self.status}
+
+
+class AdcModuleEmulator(_ModuleEmulator):
+    """Potentiometer ADC module (CiA 401 analog input), node ``adc_node_id``.
+
+    TPDO1 (operational only) is sent on every SYNC with the sample taken at the SYNC's
+    time, the sequence byte echoing the SYNC counter (or the module's own 8-bit counter
+    for SYNC without counter, flagged ``ADC_STATUS_MODULE_SEQ``), and on a remote request
+    of its COB-ID (sampled at the request's time, module counter, flagged
+    ``ADC_STATUS_ON_REQUEST | ADC_STATUS_MODULE_SEQ``). Counts outside
+    ``0..adc_max_counts`` are clamped and flagged ``ADC_STATUS_OVERRANGE``; a failing or
+    non-finite reading is sent as 0 with ``ADC_STATUS_SENSOR_FAULT``.
+
+    Parameters
+    ----------
+    bus
+        python-can bus the module answers on.
+    plant
+        Object with ``sample_adc`` (see :class:`Plant`).
+    cfg
+        Protocol configuration.
+    """
+
+    kind = "adc"
+
+    def __init__(self, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> None:
+        cfg = cfg if cfg is not None else CanConfig()
+        super().__init__(bus, plant, cfg, cfg.adc_node_id)
+        self._sample = _with_at(plant.sample_adc)
+        self._seq = 0
+        self.samples = 0
+
+    def _on_pdo(self, rec: Record, t_event: float, now: float) -> bool:
+        cls = type(rec)
+        if cls is Sync:
+            counter = rec.counter  # type: ignore[union-attr]
+            if counter is None:
+                self._transmit(t_event, ADC_STATUS_MODULE_SEQ, None)
+            else:
+                self._transmit(t_event, 0, counter)
+            return True
+        if cls is AdcRequest:
+            self._transmit(t_event, ADC_STATUS_ON_REQUEST | ADC_STATUS_MODULE_SEQ, None)
+            return True
+        return False
+
+    def _transmit(self, t_event: float, status: int, seq: int | None) -> None:
+        if seq is None:
+            self._seq = seq = (self._seq + 1) & 0xFF
+        try:
+            raw = self._sample(at=t_event)
+            counts = int(raw) if isinstance(raw, int) else round(float(raw))
+        except Exception as exc:  # noqa: BLE001 - also OverflowError/ValueError of NaN/inf
+            self._fault("sample_adc", exc)
+            counts, status = 0, status | ADC_STATUS_SENSOR_FAULT
+        top = self.cfg.adc_max_counts
+        if counts < 0 or counts > top:
+            counts, status = min(max(counts, 0), top), status | ADC_STATUS_OVERRANGE
+        self.samples += 1
+        self._send(encode_adc_sample(self.cfg, counts, seq, status))
+
+
+class DeviceHost:
+    """Serve several module emulators sharing one bus from one thread.
+
+    Parameters
+    ----------
+    modules
+        Emulators constructed on the same bus and with equal configs. On SYNC they answer
+        in this order (put the ADC first: its TPDO is the loop's hot path).
+    max_block_s
+        Longest single ``bus.recv`` wait, s; bounds how long ``stop()`` takes.
+
+    Attributes
+    ----------
+    decoder : FrameDecoder
+        Decoder of all received frames; ``decoder.rejected`` counts malformed frames.
+    received, sent, send_errors, errors : int
+        Frame and fault counters.
+    error : BaseException or None
+        Set if the thread ended because the bus failed.
+    """
+
+    def __init__(self, modules: Sequence[_ModuleEmulator], *, max_block_s: float = 0.02) -> None:
+        if not modules:
+            raise ValueError("DeviceHost needs at least one module")
+        self.modules: tuple[_ModuleEmulator, ...] = tuple(modules)
+        self.bus = self.modules[0].bus
+        self.cfg = self.modules[0].cfg
+        for m in self.modules:
+            if m.bus is not self.bus:
+                raise ValueError("all modules of a DeviceHost must share one bus object")
+            if m.cfg != self.cfg:
+                raise ValueError("all modules of a DeviceHost must share one CanConfig")
+            if m._host is not None:
+                raise ValueError(f"{m.kind} module already served by another host")
+        for m in self.modules:
+            m._host = self
+        self.max_block_s = max_block_s
+        self.decoder = FrameDecoder(self.cfg)
+        self.timebase = Timebase()
+        self.received = 0
+        self.sent = 0
+        self.send_errors = 0
+        self.errors = 0
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @classmethod
+    def for_plant(cls, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> DeviceHost:
+        """Build the fake rig's host: ADC module then valve module on ``bus``."""
+        cfg = cfg if cfg is not None else CanConfig()
+        return cls([AdcModuleEmulator(bus, plant, cfg), ValveModuleEmulator(bus, plant, cfg)])
+
+    def find(self, kind: type[_T]) -> _T:
+        """Return the first module that is an instance of ``kind``."""
+        for m in self.modules:
+            if isinstance(m, kind):
+                return m
+        raise LookupError(f"no {kind.__name__} in this host")
+
+    @property
+    def running(self) -> bool:
+        """True while the host thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, timeout: float = 2.0) -> None:
+        """Start the thread; returns once every module has sent its boot-up message."""
+        if self.running:
+            return
+        self._stop.clear()
+        self._ready.clear()
+        self.error = None
+        self.timebase = Timebase()
+        self._thread = threading.Thread(target=self._run, name="pam-can-devices", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout):
+            raise RuntimeError("CAN device host did not boot in time")
+        if self.error is not None:
+            self._thread = None
+            raise RuntimeError(f"CAN device host failed to boot: {self.error}") from self.error
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop and join the thread, then put every module's outputs in the safe state."""
+        thread, self._thread = self._thread, None
+        if thread is None:
+            return
+        self._stop.set()
+        thread.join(timeout)
+        if thread.is_alive():
+            raise RuntimeError("CAN device host thread did not stop")
+        now = time.monotonic()
+        for m in self.modules:
+            m._shutdown(now)
+
+    def __enter__(self) -> DeviceHost:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def stats(self) -> dict[str, Any]:
+        """Return host counters, decoder counters and each module's counters."""
+        return {
+            "received": self.received,
+            "sent": self.sent,
+            "send_errors": self.send_errors,
+            "errors": self.errors,
+            "clock_resyncs": self.timebase.resyncs,
+            "decoder": self.decoder.stats(),
+            **{m.kind: m.stats() for m in self.modules},
+        }
+
+    def _send(self, arb: int, data: bytes) -> bool:
+        try:
+            self.bus.send(make_message(arb, data), timeout=0.01)
+        except can.CanError as exc:
+            self.send_errors += 1
+            if self.send_errors == 1:
+                _log.warning("CAN device host: send %#05x failed: %s", arb, exc)
+            return False
+        self.sent += 1
+        return True
+
+    def _run(self) -> None:
+        mods: Iterable[_ModuleEmulator] = self.modules
+        bus, dec, tb = self.bus, self.decoder, self.timebase
+        mono = time.monotonic
+        try:
+            now = mono()
+            for m in mods:
+                m._boot(now)
+            self._ready.set()
+            while not self._stop.is_set():
+                now = mono()
+                deadline = _INF
+                for m in mods:
+                    m._poll(now)
+                    d = m._next_deadline()
+                    if d < deadline:
+                        deadline = d
+                wait = min(max(deadline - mono(), 0.0), self.max_block_s)
+                msg = bus.recv(wait)
+                if msg is None:
+                    continue
+                self.received += 1
+                rec = dec.decode_message(msg)
+                if rec is None:
+                    continue
+                now = mono()
+                t_event = tb.to_monotonic(msg.timestamp, now)
+                for m in mods:
+                    try:
+                        m._on_record(rec, t_event, now)
+                    except Exception as exc:  # noqa: BLE001 - keep serving the bus
+                        self.errors += 1
+                        m._fault(f"handling {type(rec).__name__}", exc)
+        except Exception as exc:  # noqa: BLE001 - bus failure: record, end thread
+            self.error = exc
+            _log.error("CAN device host stopped: %s: %s", type(exc).__name__, exc)
+        finally:
+            self._ready.set()

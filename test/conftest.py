@@ -20,7 +20,6 @@ os.environ["ROS_DOMAIN_ID"] = os.environ.get(
 assert "rclpy" not in sys.modules, "rclpy was imported before test/conftest.py isolated DDS"
 
 import pytest  # noqa: E402
-
 from pam_test_utils import NodeProcess, ProcessReaper  # noqa: E402
 
 
@@ -34,7 +33,7 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
 
 @pytest.fixture
 def ros_context():
-    """An initialised rclpy context of its own, shut down after the test."""
+    """Yield an initialised rclpy context of its own, shut down after the test."""
     import rclpy
     from rclpy.context import Context
 

@@ -1,0 +1,292 @@
+"""Offline runner of the paper's experiments: controller core and rig model in simulated time.
+
+Each :class:`~pam_control.experiments.scenarios.RunSpec` becomes one
+:func:`pam_control.sim.closed_loop.simulate` run on a fresh ``RigModel(load_preset(...),
+seed=spec.seed)`` with a fresh controller built with the Table 2 gains, so a run depends on
+its spec only: the same spec and seed give identical numbers, in any order and in any worker
+process. Never imports rclpy.
+
+Evaluation (:func:`evaluate`) applies the package's single definitions
+(:mod:`pam_control.core.metrics`): RMSE, maximum error and chattering after
+``T_settle = max(5 s, 2/f)``; for the Fig. 9 scenario also the load-step recovery.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_control.core import metrics
+from pam_control.experiments.scenarios import RunSpec
+from pam_control.sim.closed_loop import LoadStep, SimResult, simulate
+
+__all__ = [
+    "RunOutcome",
+    "build_controller",
+    "build_rig",
+    "evaluate",
+    "load_step_mass",
+    "run_all",
+    "run_spec",
+]
+
+PresetLoader = Callable[[str], Any]
+
+
+def _default_loader(name: str) -> Any:
+    from pam_control.rig.presets import load_preset
+
+    return load_preset(name)
+
+
+def build_controller(name: str, **overrides: Any) -> Any:
+    """Build a controller with the paper's Table 2 gains (the factories' defaults).
+
+    Parameters
+    ----------
+    name : str
+        ``afsmc`` (:func:`~pam_control.core.controllers.make_afsmc`) or ``smc``
+        (:func:`~pam_control.core.controllers.make_smc`).
+    **overrides
+        Keyword parameters passed to the factory (none for the paper's rows).
+
+    Returns
+    -------
+    SlidingModeController
+        A fresh controller.
+
+    Raises
+    ------
+    ValueError
+        Unknown controller name.
+    """
+    from pam_control.core.controllers import make_afsmc, make_smc
+
+    factories = {"afsmc": make_afsmc, "smc": make_smc}
+    if name not in factories:
+        raise ValueError(f"controller: unknown {name!r} (allowed: afsmc, smc)")
+    return factories[name](**overrides)
+
+
+def build_rig(spec: RunSpec, preset_loader: PresetLoader | None = None) -> Any:
+    """Build a fresh ``RigModel`` for ``spec`` (preset ``spec.rig_preset``, ``spec.seed``).
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    preset_loader : callable, optional
+        ``name -> RigParams`` (default :func:`pam_control.rig.presets.load_preset`).
+
+    Returns
+    -------
+    RigModel
+        The rig at rest.
+    """
+    from pam_control.rig.physics import RigModel
+
+    loader = preset_loader or _default_loader
+    return RigModel(loader(spec.rig_preset), seed=spec.seed)
+
+
+def load_step_mass(spec: RunSpec, preset_loader: PresetLoader | None = None) -> float:
+    """Mass [kg] attached by the Fig. 9 load step: that of the ``<preset>_load`` preset.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run (its base preset is used).
+    preset_loader : callable, optional
+        ``name -> RigParams``.
+
+    Returns
+    -------
+    float
+        ``load_preset(f"{spec.preset}_load").load_mass`` [kg].
+    """
+    loader = preset_loader or _default_loader
+    return float(loader(f"{spec.preset}_load").load_mass)
+
+
+@dataclass
+class RunOutcome:
+    """The evaluated result of one run.
+
+    Attributes
+    ----------
+    spec : RunSpec
+        What was run.
+    metrics : dict
+        ``t_settle`` [s], ``rmse``, ``max_abs`` [deg] (of the measured error),
+        ``rmse_true`` [deg] (of ``y* − θ_true``), ``chattering`` [kPa/s], ``n`` (settled
+        samples), ``saturation`` (share of settled samples at a command limit),
+        ``diverged`` (bool), ``divergence_reason`` (str or None), ``divergence_time`` [s].
+    load_step : dict or None
+        For the Fig. 9 scenario: ``time`` [s], ``mass_kg`` and the fields of
+        :func:`pam_control.core.metrics.load_step_recovery`.
+    result : SimResult or None
+        The recorded signals (``None`` when not kept).
+    wall_time : float
+        Wall-clock time of the simulation [s].
+    """
+
+    spec: RunSpec
+    metrics: dict[str, Any]
+    load_step: dict[str, Any] | None
+    result: SimResult | None
+    wall_time: float
+
+
+def evaluate(spec: RunSpec, result: SimResult) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """Compute the metrics of a run with the package's definitions.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run (frequency for ``T_settle``, load step).
+    result : SimResult
+        Its signals (offline or recorded from the ROS graph).
+
+    Returns
+    -------
+    tuple of dict
+        ``(metrics, load_step)``; see :class:`RunOutcome`.
+    """
+    freq = spec.scenario.frequency
+    summary = metrics.tracking_summary(result.t, result.e, result.u, result.dt, frequency=freq)
+    mask = metrics.settled_mask(result.t, summary["t_settle"])
+    summary["saturation"] = metrics.saturation_fraction(
+        result.u, result.u_min, result.u_max, mask
+    )
+    summary["rmse_true"] = metrics.rmse(result.y_ref - result.theta, mask)
+    summary["diverged"] = bool(result.diverged)
+    summary["divergence_reason"] = result.divergence_reason
+    summary["divergence_time"] = result.divergence_time
+    load: dict[str, Any] | None = None
+    if result.load_step is not None:
+        load = {"time": result.load_step.time, "mass_kg": result.load_step.mass_kg}
+        load.update(
+            metrics.load_step_recovery(result.t, result.e, result.load_step.time, frequency=freq)
+        )
+        if result.diverged:
+            # A diverged run has not recovered, whatever its envelope says.
+            load["recovered"] = False
+            load["recovery_time"] = None
+    return summary, load
+
+
+def run_spec(
+    spec: RunSpec, *, keep_signals: bool = True, preset_loader: PresetLoader | None = None
+) -> RunOutcome:
+    """Simulate one run and evaluate it.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    keep_signals : bool
+        Keep the :class:`SimResult` (for figures and CSV).
+    preset_loader : callable, optional
+        ``name -> RigParams`` (default :func:`pam_control.rig.presets.load_preset`).
+
+    Returns
+    -------
+    RunOutcome
+        Metrics, load-step figures and (optionally) the signals.
+    """
+    rig = build_rig(spec, preset_loader)
+    controller = build_controller(spec.controller)
+    traj = spec.scenario.trajectory(spec.amplitude)
+    load_step = None
+    if spec.load_step_time is not None:
+        load_step = LoadStep(spec.load_step_time, load_step_mass(spec, preset_loader))
+    t0 = time.perf_counter()
+    result = simulate(
+        controller, rig, traj, spec.duration, dt=spec.dt, latency=spec.latency,
+        load_step=load_step,
+    )
+    wall = time.perf_counter() - t0
+    summary, load = evaluate(spec, result)
+    return RunOutcome(spec, summary, load, result if keep_signals else None, wall)
+
+
+def _run_spec_worker(args: tuple[RunSpec, bool]) -> RunOutcome:
+    return run_spec(args[0], keep_signals=args[1])
+
+
+def run_all(
+    specs: Sequence[RunSpec],
+    *,
+    jobs: int = 1,
+    keep_signals: bool = True,
+    progress: Callable[[RunOutcome], None] | None = None,
+    preset_loader: PresetLoader | None = None,
+) -> list[RunOutcome]:
+    """Run all specs (in order), optionally in ``jobs`` worker processes.
+
+    The numbers do not depend on ``jobs``: each run builds its own rig and controller from
+    its spec and seed.
+
+    Parameters
+    ----------
+    specs : sequence of RunSpec
+        The runs.
+    jobs : int
+        Worker processes (1: in this process; 0: one per CPU).
+    keep_signals : bool
+        Keep the signals of each run.
+    progress : callable, optional
+        Called with each finished :class:`RunOutcome`, in order.
+    preset_loader : callable, optional
+        ``name -> RigParams``; only with ``jobs == 1``.
+
+    Returns
+    -------
+    list of RunOutcome
+        One per spec, in order.
+
+    Raises
+    ------
+    ValueError
+        ``jobs < 0``, or a custom ``preset_loader`` with several jobs.
+    """
+    if jobs < 0:
+        raise ValueError(f"jobs: must be >= 0 (got {jobs!r})")
+    if jobs == 0:
+        jobs = os.cpu_count() or 1
+    jobs = min(jobs, max(1, len(specs)))
+    outcomes: list[RunOutcome] = []
+    if jobs == 1:
+        for spec in specs:
+            out = run_spec(spec, keep_signals=keep_signals, preset_loader=preset_loader)
+            outcomes.append(out)
+            if progress is not None:
+                progress(out)
+        return outcomes
+    if preset_loader is not None:
+        raise ValueError("preset_loader: only supported with jobs=1")
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for out in pool.map(_run_spec_worker, [(s, keep_signals) for s in specs]):
+            outcomes.append(out)
+            if progress is not None:
+                progress(out)
+    return outcomes
+
+
+def finite_or_none(value: Any) -> Any:
+    """Return ``None`` for NaN/inf floats (JSON has no NaN), the value otherwise."""
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value

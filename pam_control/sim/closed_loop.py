@@ -1,0 +1,456 @@
+"""Offline closed loop: a controller and the rig model in simulated time (no ROS, no clock).
+
+The loop reproduces what the ROS graph does in one sample period, with the computing and
+communication latency as a parameter instead of a measurement:
+
+1. at ``t_k = t_0 + k·dt`` the rig is advanced to ``t_k`` and the potentiometer ADC is sampled
+   (``rig.sample_adc()``, counts);
+2. the counts are calibrated exactly as the ``angle_sensor`` node does,
+   ``θ = direction · (counts − offset_counts) · rad_per_count`` (offset 2048 counts at θ = 0,
+   the pot's electrical range over 4096 counts), and converted to degrees, ``y_k``;
+3. ``u_k = controller.step(y_k, y*(t_k), y*(t_k + dt))`` [kPa];
+4. the valve setpoints of Eq. 1, ``P1 = P0 + ΔP``, ``P2 = P0 − ΔP`` [Pa], are applied at
+   ``t_k + latency`` (the rig is advanced to that instant first; a latency of several periods
+   queues the commands in order);
+5. an optional load step (Fig. 9) is applied at its time with ``rig.set_load``.
+
+Divergence is detected, flagged in the result and never hidden: a run has *diverged* when the
+command stays saturated for :data:`SATURATION_WINDOW_S` without a break, when the true angle
+reaches the end stops (within :data:`END_STOP_MARGIN_DEG`), or when a value becomes
+non-finite. The run continues to the requested duration either way (except for non-finite
+values), so its metrics describe what really happened.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from pam_control.core.units import DEG_PER_RAD, P0_PA, PA_PER_KPA
+
+__all__ = [
+    "ADC_COUNTS",
+    "ADC_OFFSET_COUNTS",
+    "END_STOP_MARGIN_DEG",
+    "SATURATION_WINDOW_S",
+    "AdcCalibration",
+    "LoadStep",
+    "SimResult",
+    "adc_calibration",
+    "simulate",
+]
+
+ADC_COUNTS = 4096
+"""Counts over the potentiometer's electrical range (12-bit ADC), the package default."""
+ADC_OFFSET_COUNTS = 2048
+"""ADC counts at θ = 0, the package default."""
+SATURATION_WINDOW_S = 1.0
+"""A command saturated without a break for this long [s] flags the run as diverged."""
+END_STOP_MARGIN_DEG = 0.5
+"""The true angle within this distance [deg] of an end stop flags the run as diverged."""
+
+
+class Controller(Protocol):
+    """What :func:`simulate` needs from a controller (``SlidingModeController``, PID...)."""
+
+    def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
+        """Return ΔP_k [kPa] for the measurement y_k [deg] and references [deg]."""
+        ...
+
+    def reset(self) -> None:
+        """Forget all state."""
+        ...
+
+
+class Rig(Protocol):
+    """What :func:`simulate` needs from the rig model (``pam_control.rig.physics.RigModel``)."""
+
+    t: float
+    theta: float
+
+    def reset(self, theta: float = 0.0) -> None:
+        """Rest at P0/P0."""
+        ...
+
+    def advance_to(self, t: float) -> None:
+        """Integrate to simulated time ``t`` [s]."""
+        ...
+
+    def sample_adc(self) -> int:
+        """Potentiometer counts at ``self.t``."""
+        ...
+
+    def set_valve_setpoints(self, p1_pa: float, p2_pa: float) -> None:
+        """Regulator setpoints [Pa] from ``self.t`` on."""
+        ...
+
+    def set_load(self, mass_kg: float) -> None:
+        """Attach a load of ``mass_kg`` [kg] now."""
+        ...
+
+
+@dataclass(frozen=True)
+class AdcCalibration:
+    """Counts-to-angle calibration ``θ = direction · (counts − offset_counts) · rad_per_count``.
+
+    Attributes
+    ----------
+    offset_counts : float
+        Counts at θ = 0.
+    rad_per_count : float
+        Gain [rad/count] (the pot's electrical range over the ADC's counts).
+    direction : float
+        +1 or −1.
+    """
+
+    offset_counts: float = float(ADC_OFFSET_COUNTS)
+    rad_per_count: float = math.radians(270.0) / ADC_COUNTS
+    direction: float = 1.0
+
+    def to_deg(self, counts: float) -> float:
+        """Return the calibrated angle [deg] of ``counts``."""
+        return self.direction * (counts - self.offset_counts) * self.rad_per_count * DEG_PER_RAD
+
+
+def adc_calibration(params: Any) -> AdcCalibration:
+    """Build the angle_sensor calibration from the rig parameters.
+
+    Uses ``params.adc_offset_counts``, ``params.rad_per_count`` (``pot_range / 2**adc_bits``)
+    and ``params.adc_direction`` of ``RigParams``; attributes that are absent take the package
+    defaults (2048 counts offset, 270° over 4096 counts, direction +1).
+
+    Parameters
+    ----------
+    params : RigParams or None
+        Rig parameters (``rig.params``).
+
+    Returns
+    -------
+    AdcCalibration
+        The calibration.
+    """
+    default = AdcCalibration()
+    return AdcCalibration(
+        float(getattr(params, "adc_offset_counts", default.offset_counts)),
+        float(getattr(params, "rad_per_count", default.rad_per_count)),
+        float(getattr(params, "adc_direction", default.direction)),
+    )
+
+
+def _end_stop_deg(params: Any) -> float | None:
+    value = getattr(params, "theta_limit", None)
+    return None if value is None else abs(float(value)) * DEG_PER_RAD
+
+
+@dataclass(frozen=True)
+class LoadStep:
+    """A load attached during a run (the paper's Fig. 9).
+
+    Attributes
+    ----------
+    time : float
+        When the load is attached, relative to the start of the run [s].
+    mass_kg : float
+        Load mass [kg] passed to ``rig.set_load``.
+    """
+
+    time: float
+    mass_kg: float
+
+
+@dataclass
+class SimResult:
+    """Recorded signals of one closed-loop run, one entry per sample ``k``.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Sample times relative to the start of the run [s].
+    y_ref : numpy.ndarray
+        Reference y*_k [deg].
+    y : numpy.ndarray
+        Measured (calibrated ADC) angle y_k [deg].
+    u : numpy.ndarray
+        Command ΔP_k [kPa].
+    p_hat : numpy.ndarray
+        Disturbance estimate p̂_k [deg] (NaN if the controller has none; 0 for SMC).
+    e : numpy.ndarray
+        Tracking error e_k = y*_k − y_k [deg] (as the controller computed it if it exposes
+        ``e``, else from y_ref and y).
+    s : numpy.ndarray
+        Sliding variable s_k [deg] (NaN if the controller has none).
+    theta : numpy.ndarray
+        True joint angle at t_k [deg] (not available to the controller).
+    dt, latency, duration : float
+        Sample time, command latency and requested duration [s].
+    diverged : bool
+        Whether a divergence criterion fired (see the module docstring).
+    divergence_reason : str or None
+        Which criterion fired first.
+    divergence_time : float or None
+        When it fired [s].
+    load_step : LoadStep or None
+        The load step applied, if any.
+    u_min, u_max : float
+        Command limits used for the saturation criteria [kPa].
+    wall_time : float
+        Wall-clock time of the run [s].
+    extra : dict
+        Free-form additions of other producers (e.g. graph-mode latency statistics).
+    """
+
+    t: np.ndarray
+    y_ref: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    p_hat: np.ndarray
+    e: np.ndarray
+    s: np.ndarray
+    theta: np.ndarray
+    dt: float
+    latency: float
+    duration: float
+    diverged: bool = False
+    divergence_reason: str | None = None
+    divergence_time: float | None = None
+    load_step: LoadStep | None = None
+    u_min: float = -200.0
+    u_max: float = 200.0
+    wall_time: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.t.size)
+
+    COLUMNS: ClassVar[tuple[str, ...]] = ("t", "y_ref", "y", "u", "p_hat", "e", "s", "theta")
+
+    def as_array(self) -> np.ndarray:
+        """Return the signals as an ``(n, 8)`` array in :attr:`COLUMNS` order."""
+        return np.column_stack([getattr(self, name) for name in self.COLUMNS])
+
+    def to_csv(self, path: str) -> None:
+        """Write the signals as CSV with a header row (units: s, deg, kPa).
+
+        Parameters
+        ----------
+        path : str
+            Output file.
+        """
+        header = "t_s,y_ref_deg,y_deg,u_kpa,p_hat_deg,e_deg,s_deg,theta_true_deg"
+        np.savetxt(path, self.as_array(), delimiter=",", header=header, comments="", fmt="%.6g")
+
+
+def simulate(
+    controller: Controller,
+    rig: Rig,
+    trajectory: Callable[[float], float],
+    duration: float,
+    dt: float = 0.005,
+    latency: float = 0.0005,
+    load_step: LoadStep | tuple[float, float] | None = None,
+    seed: int | None = None,
+    *,
+    reset: bool = True,
+    calibration: AdcCalibration | None = None,
+    p0_pa: float | None = None,
+) -> SimResult:
+    """Run ``controller`` against ``rig`` tracking ``trajectory`` for ``duration`` seconds.
+
+    Parameters
+    ----------
+    controller : Controller
+        Object with ``step(y, y_ref_now, y_ref_next) -> ΔP`` [deg in, kPa out] and
+        ``reset()``; ``e``, ``s``, ``p_hat``, ``u_min``, ``u_max`` are recorded when present.
+    rig : Rig
+        Rig model in simulated time (``RigModel``), or a ``RigParams`` from which a
+        ``RigModel(params, seed=seed or 0)`` is built.
+    trajectory : callable
+        ``θ*(t)`` [deg] for ``t`` relative to the start of the run; if it has a vectorised
+        ``position`` method, the reference is precomputed with it.
+    duration : float
+        Length of the run [s]; ``round(duration/dt)`` samples are taken.
+    dt : float
+        Sample time [s] (5 ms in the paper).
+    latency : float
+        Delay from the sample at ``t_k`` to the valve setpoints [s], ≥ 0. Under ``dt`` the
+        command of sample k acts before sample k+1; a longer latency queues commands.
+    load_step : LoadStep or (time, mass_kg) or None
+        Attach a load during the run (Fig. 9).
+    seed : int or None
+        Seed of the rig's noise when a fresh rig is built from ``RigParams``; with a
+        ``RigModel`` instance it is passed to ``rig.reseed(seed)`` if the rig has it, and a
+        ``ValueError`` is raised otherwise (the seed is fixed at construction then).
+    reset : bool
+        Reset the rig (rest at θ = 0, P0/P0) and the controller first.
+    calibration : AdcCalibration or None
+        ADC calibration; default from the rig's parameters (:func:`adc_calibration`).
+    p0_pa : float or None
+        Mean pressure P0 of Eq. 1 [Pa]; default ``rig.params.p0``, else 200 kPa.
+
+    Returns
+    -------
+    SimResult
+        The recorded run, with the divergence flags.
+
+    Raises
+    ------
+    ValueError
+        Non-positive ``dt``/``duration``, negative ``latency``, or ``seed`` not applicable.
+    """
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"dt: must be a positive finite sample time (got {dt!r})")
+    if not (duration > 0.0 and math.isfinite(duration)):
+        raise ValueError(f"duration: must be positive and finite (got {duration!r})")
+    if not (latency >= 0.0 and math.isfinite(latency)):
+        raise ValueError(f"latency: must be >= 0 and finite (got {latency!r})")
+    if load_step is not None and not isinstance(load_step, LoadStep):
+        load_step = LoadStep(float(load_step[0]), float(load_step[1]))
+
+    if not hasattr(rig, "advance_to"):
+        from pam_control.rig.physics import RigModel
+
+        rig = RigModel(rig, seed=0 if seed is None else int(seed))
+    elif seed is not None:
+        reseed = getattr(rig, "reseed", None)
+        if not callable(reseed):
+            raise ValueError("seed: this rig takes its seed at construction; build a new one")
+        reseed(int(seed))
+
+    params = getattr(rig, "params", None)
+    cal = adc_calibration(params) if calibration is None else calibration
+    end_stop = _end_stop_deg(params)
+    if p0_pa is None:
+        p0_pa = float(getattr(params, "p0", P0_PA))
+    u_min = float(getattr(controller, "u_min", -200.0))
+    u_max = float(getattr(controller, "u_max", 200.0))
+
+    if reset:
+        rig.reset()
+        controller.reset()
+    t0 = float(rig.t)
+    n = int(round(duration / dt))
+    ks = np.arange(n + 1)
+    t_rel = ks * dt
+    position = getattr(trajectory, "position", None)
+    if callable(position):
+        ref = np.asarray(position(t_rel), dtype=float).reshape(-1)
+        if ref.size != n + 1:
+            ref = np.full(n + 1, 0.0) + ref
+        refs: list[float] = ref.tolist()
+    else:
+        refs = [float(trajectory(float(tk))) for tk in t_rel]
+
+    has_e = hasattr(controller, "e")
+    has_s = hasattr(controller, "s")
+    has_p = hasattr(controller, "p_hat")
+    rec_y: list[float] = []
+    rec_u: list[float] = []
+    rec_e: list[float] = []
+    rec_s: list[float] = []
+    rec_p: list[float] = []
+    rec_th: list[float] = []
+
+    nan = math.nan
+    deg = DEG_PER_RAD
+    kpa = PA_PER_KPA
+    cal_off, cal_gain = cal.offset_counts, cal.direction * cal.rad_per_count * DEG_PER_RAD
+    step = controller.step
+    advance = rig.advance_to
+    sample = rig.sample_adc
+    setp = rig.set_valve_setpoints
+    pending: deque[tuple[float, float]] = deque()
+    load_at = None if load_step is None else t0 + load_step.time
+    sat_needed = max(1, int(round(SATURATION_WINDOW_S / dt)))
+    sat_run = 0
+    stop_level = None if end_stop is None else end_stop - END_STOP_MARGIN_DEG
+    diverged = False
+    reason: str | None = None
+    div_time: float | None = None
+    wall0 = time.perf_counter()
+
+    for k in range(n):
+        tk = t0 + k * dt
+        if load_at is not None and load_at <= tk:
+            # The load arrives between samples: advance to its instant first.
+            _drain(pending, load_at, advance, setp, p0_pa)
+            advance(max(load_at, float(rig.t)))
+            rig.set_load(load_step.mass_kg)  # type: ignore[union-attr]
+            load_at = None
+        _drain(pending, tk, advance, setp, p0_pa)
+        advance(tk)
+        theta_deg = rig.theta * deg
+        y = (sample() - cal_off) * cal_gain
+        if not (math.isfinite(y) and math.isfinite(theta_deg)):
+            diverged, reason, div_time = True, "non-finite state", k * dt
+            break
+        u = step(y, refs[k], refs[k + 1])
+        rec_y.append(y)
+        rec_u.append(u)
+        rec_th.append(theta_deg)
+        rec_e.append(controller.e if has_e else refs[k] - y)  # type: ignore[attr-defined]
+        rec_s.append(controller.s if has_s else nan)  # type: ignore[attr-defined]
+        rec_p.append(controller.p_hat if has_p else nan)  # type: ignore[attr-defined]
+        pending.append((tk + latency, u))
+        if not diverged:
+            if u <= u_min or u >= u_max:
+                sat_run += 1
+                if sat_run >= sat_needed:
+                    diverged, reason = True, f"command saturated for {SATURATION_WINDOW_S:g} s"
+                    div_time = (k - sat_needed + 1) * dt
+            else:
+                sat_run = 0
+            if stop_level is not None and abs(theta_deg) >= stop_level:
+                diverged, reason, div_time = True, "joint reached an end stop", k * dt
+        if latency < dt and pending:
+            t_apply, u_apply = pending.popleft()
+            advance(t_apply)
+            setp(p0_pa + u_apply * kpa, p0_pa - u_apply * kpa)
+    _drain(pending, t0 + n * dt, advance, setp, p0_pa)
+    if reason != "non-finite state":
+        advance(t0 + n * dt)
+    wall = time.perf_counter() - wall0
+
+    m = len(rec_y)
+    t_out = t_rel[:m].copy()
+    return SimResult(
+        t=t_out,
+        y_ref=np.asarray(refs[:m], dtype=float),
+        y=np.asarray(rec_y, dtype=float),
+        u=np.asarray(rec_u, dtype=float),
+        p_hat=np.asarray(rec_p, dtype=float),
+        e=np.asarray(rec_e, dtype=float),
+        s=np.asarray(rec_s, dtype=float),
+        theta=np.asarray(rec_th, dtype=float),
+        dt=float(dt),
+        latency=float(latency),
+        duration=float(duration),
+        diverged=diverged,
+        divergence_reason=reason,
+        divergence_time=div_time,
+        load_step=load_step,
+        u_min=u_min,
+        u_max=u_max,
+        wall_time=wall,
+    )
+
+
+def _drain(
+    pending: deque[tuple[float, float]],
+    t_until: float,
+    advance: Callable[[float], None],
+    setp: Callable[[float, float], None],
+    p0_pa: float,
+) -> None:
+    """Apply the queued commands due strictly before ``t_until`` (Eq. 1, in Pa)."""
+    while pending and pending[0][0] < t_until - 1e-12:
+        t_apply, u_apply = pending.popleft()
+        advance(t_apply)
+        setp(p0_pa + u_apply * PA_PER_KPA, p0_pa - u_apply * PA_PER_KPA)

@@ -282,20 +282,28 @@ class Diagnostics:
         self.name = f"{ns}/{node.get_name()}" if ns else node.get_name()
         self.fault_counts: dict[str, int] = {}
         self._last_fault: str | None = None
-        self._timer = node.create_timer(period, self.publish, clock=steady_clock())
+        # A zero-argument callback: rclpy's EventsExecutor passes a TimerInfo to any timer
+        # callback that accepts an argument (it would land in ``override``).
+        self._timer = node.create_timer(period, self._periodic, clock=steady_clock())
 
     def fault(self, key: str, message: str, level: int = ERROR) -> None:
         """Count a fault under ``key``, log it (once per distinct message) and publish now."""
         self.fault_counts[key] = self.fault_counts.get(key, 0) + 1
         if message != self._last_fault:
-            log = self._node.get_logger()
-            (log.error if level >= ERROR else log.warning)(message)
+            # One call site per severity: rclpy refuses a second severity from the same line.
+            if level >= ERROR:
+                self._node.get_logger().error(message)
+            else:
+                self._node.get_logger().warning(message)
             self._last_fault = message
         self.publish(override=(level, message))
 
     def clear_last_fault(self) -> None:
         """Forget the last logged fault, so that a recurrence is logged again."""
         self._last_fault = None
+
+    def _periodic(self) -> None:
+        self.publish()
 
     def publish(self, override: tuple[int, str] | None = None) -> None:
         """Publish the current status; ``override`` raises level and message if worse."""
@@ -416,7 +424,9 @@ def run_node(
         spin_while_ok(executor, context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterException) as exc:  # a refused parameter at start-up
+    except Exception as exc:  # noqa: BLE001 - start-up errors end with a reason, not a trace
+        if not _is_startup_error(exc):
+            raise
         print(f"{prog}: {exc}", file=sys.stderr)
         code = 2
     finally:
@@ -427,6 +437,14 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _is_startup_error(exc: BaseException) -> bool:
+    """Whether ``exc`` is a configuration fault (refused parameter, CAN bus not available)."""
+    if isinstance(exc, (ValueError, ParameterException)):
+        return True
+    bus = sys.modules.get("pam_control.canbus.bus")  # only set if a node opened a bus
+    return bus is not None and isinstance(exc, bus.CanBusError)
 
 
 def monotonic_ns() -> int:

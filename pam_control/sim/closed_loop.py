@@ -43,6 +43,7 @@ __all__ = [
     "LoadStep",
     "SimResult",
     "adc_calibration",
+    "detect_divergence",
     "simulate",
 ]
 
@@ -368,9 +369,6 @@ def simulate(
     setp = rig.set_valve_setpoints
     pending: deque[tuple[float, float]] = deque()
     load_at = None if load_step is None else t0 + load_step.time
-    sat_needed = max(1, int(round(SATURATION_WINDOW_S / dt)))
-    sat_run = 0
-    stop_level = None if end_stop is None else end_stop - END_STOP_MARGIN_DEG
     diverged = False
     reason: str | None = None
     div_time: float | None = None
@@ -399,16 +397,6 @@ def simulate(
         rec_s.append(controller.s if has_s else nan)  # type: ignore[attr-defined]
         rec_p.append(controller.p_hat if has_p else nan)  # type: ignore[attr-defined]
         pending.append((tk + latency, u))
-        if not diverged:
-            if u <= u_min or u >= u_max:
-                sat_run += 1
-                if sat_run >= sat_needed:
-                    diverged, reason = True, f"command saturated for {SATURATION_WINDOW_S:g} s"
-                    div_time = (k - sat_needed + 1) * dt
-            else:
-                sat_run = 0
-            if stop_level is not None and abs(theta_deg) >= stop_level:
-                diverged, reason, div_time = True, "joint reached an end stop", k * dt
         if latency < dt and pending:
             t_apply, u_apply = pending.popleft()
             advance(t_apply)
@@ -420,15 +408,19 @@ def simulate(
 
     m = len(rec_y)
     t_out = t_rel[:m].copy()
+    u_arr = np.asarray(rec_u, dtype=float)
+    th_arr = np.asarray(rec_th, dtype=float)
+    if not diverged:
+        diverged, reason, div_time = detect_divergence(u_arr, th_arr, dt, u_min, u_max, end_stop)
     return SimResult(
         t=t_out,
         y_ref=np.asarray(refs[:m], dtype=float),
         y=np.asarray(rec_y, dtype=float),
-        u=np.asarray(rec_u, dtype=float),
+        u=u_arr,
         p_hat=np.asarray(rec_p, dtype=float),
         e=np.asarray(rec_e, dtype=float),
         s=np.asarray(rec_s, dtype=float),
-        theta=np.asarray(rec_th, dtype=float),
+        theta=th_arr,
         dt=float(dt),
         latency=float(latency),
         duration=float(duration),
@@ -440,6 +432,56 @@ def simulate(
         u_max=u_max,
         wall_time=wall,
     )
+
+
+def detect_divergence(
+    u: np.ndarray,
+    theta_deg: np.ndarray,
+    dt: float,
+    u_min: float,
+    u_max: float,
+    end_stop_deg: float | None,
+) -> tuple[bool, str | None, float | None]:
+    """Apply the divergence criteria of the module docstring to a recorded run.
+
+    Parameters
+    ----------
+    u : ndarray
+        Commands ΔP_k [kPa], one per sample.
+    theta_deg : ndarray
+        True joint angle at each sample [deg].
+    dt : float
+        Sample time [s].
+    u_min, u_max : float
+        Command limits [kPa]; a command at or beyond one counts as saturated.
+    end_stop_deg : float or None
+        Angle of the end stops [deg]; ``None`` disables the end-stop criterion.
+
+    Returns
+    -------
+    tuple
+        ``(diverged, reason, time)``; time [s] from the first sample of the saturated
+        stretch, or of the sample at the end stop, whichever came first.
+    """
+    first: list[tuple[int, str]] = []
+    need = max(1, int(round(SATURATION_WINDOW_S / dt)))
+    sat = (u <= u_min) | (u >= u_max)
+    if sat.size >= need:
+        run_len = np.convolve(sat.astype(np.int64), np.ones(need, dtype=np.int64), "valid")
+        hits = np.flatnonzero(run_len >= need)
+        if hits.size:
+            first.append((int(hits[0]) + need - 1,
+                          f"command saturated for {SATURATION_WINDOW_S:g} s"))
+    if end_stop_deg is not None:
+        hits = np.flatnonzero(np.abs(theta_deg) >= end_stop_deg - END_STOP_MARGIN_DEG)
+        if hits.size:
+            first.append((int(hits[0]), "joint reached an end stop"))
+    if not first:
+        return False, None, None
+    k, reason = min(first, key=lambda item: (item[0], item[1] != "joint reached an end stop"))
+    if reason.startswith("command saturated"):
+        return True, reason, (k - need + 1) * dt
+    return True, reason, k * dt
 
 
 def _drain(

@@ -1,0 +1,33 @@
+# angle_sensor (msg_docs/angle_sensor.md): 200 Hz SYNC + ADC TPDO over CAN -> joint_states.
+# ROS 2 params file; every default here equals the code default (test_node_angle_sensor checks).
+/**:
+  ros__parameters:
+    autostart: true               # read-only; false when a lifecycle manager drives transitions
+    joint_name: "pam_joint"       # read-only
+    sample_period: 0.005          # [s] read-only; the loop's sampling clock (steady timer)
+    sample_timeout: 0.002         # [s] longest wait for the ADC answer to a SYNC
+    calibration:                  # theta = direction * (counts - offset_counts) * rad_per_count
+      offset_counts: 2048.0       # [counts] reading at theta = 0
+      rad_per_count: 0.0011504855909142309  # [rad] 270 deg / 4096 counts
+      direction: 1                # +1 | -1
+      min_counts: 1               # [counts] plausible range: the rails mean an open/shorted wiper
+      max_counts: 4094            # [counts]
+    max_consecutive_misses: 3     # missed samples in a row before ERROR (one miss: WARN)
+    heartbeat_timeout: 0.35       # [s] ADC module heartbeat consumer time
+    # CAN bus, read-only; must be identical in every CAN-side node on one bus
+    # (msg_docs/can_protocol.md). interface: virtual | socketcan | pcan | kvaser | ...
+    can:
+      interface: "virtual"        # 'virtual' connects buses inside one process only
+      channel: "pam0"             # can0 / vcan0 on SocketCAN
+      bitrate: 0                  # [bit/s] 0 = driver default (SocketCAN: set with ip link)
+      valve_node_id: 16           # 0x10
+      adc_node_id: 32             # 0x20
+      sync_id: 128                # 0x080
+      sync_counter: true          # SYNC carries a counter that the ADC module echoes
+      pressure_pa_per_count: 100.0  # [Pa/count] wire scaling of every pressure
+      adc_bits: 12                # [bit]
+      heartbeat_period_s: 0.1     # [s] modules' heartbeat producer time
+      valve_p_min_pa: 0.0         # [Pa] valve module's own set-pressure range
+      valve_p_max_pa: 600000.0    # [Pa]
+      valve_safe_pa: 200000.0     # [Pa] module's own safe output (boot, NMT stop, RPDO timeout)
+      valve_rpdo_timeout_s: 0.1   # [s] module's RPDO deadline

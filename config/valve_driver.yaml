@@ -1,0 +1,30 @@
+# valve_driver (msg_docs/valve_driver.md): pressure_command (dP) -> Eq. 1 -> valve RPDO over CAN.
+# ROS 2 params file; every default here equals the code default (test_node_valve_driver checks).
+/**:
+  ros__parameters:
+    autostart: true               # read-only; false when a lifecycle manager drives transitions
+    p0: 200000.0                  # [Pa] P0 of Eq. 1: P1 = P0 + dP, P2 = P0 - dP
+    p_min: 0.0                    # [Pa] lowest set pressure of each regulator
+    p_max: 400000.0               # [Pa] highest set pressure of each regulator
+    max_command_age: 0.01         # [s] older (or further in the future) commands are rejected
+    command_timeout: 0.02         # [s] watchdog (4 periods): no accepted command -> safe state
+    safe_state: "p0"              # p0 (both at P0: centred, stiff) | vent (both at p_min: limp)
+    heartbeat_timeout: 0.35       # [s] valve module heartbeat consumer time
+    latency_window: 12000         # read-only; latency samples kept (60 s at 200 Hz)
+    # CAN bus, read-only; must be identical in every CAN-side node on one bus
+    # (msg_docs/can_protocol.md). interface: virtual | socketcan | pcan | kvaser | ...
+    can:
+      interface: "virtual"        # 'virtual' connects buses inside one process only
+      channel: "pam0"             # can0 / vcan0 on SocketCAN
+      bitrate: 0                  # [bit/s] 0 = driver default (SocketCAN: set with ip link)
+      valve_node_id: 16           # 0x10
+      adc_node_id: 32             # 0x20
+      sync_id: 128                # 0x080
+      sync_counter: true          # SYNC carries a counter that the ADC module echoes
+      pressure_pa_per_count: 100.0  # [Pa/count] wire scaling of every pressure
+      adc_bits: 12                # [bit]
+      heartbeat_period_s: 0.1     # [s] modules' heartbeat producer time
+      valve_p_min_pa: 0.0         # [Pa] valve module's own set-pressure range
+      valve_p_max_pa: 600000.0    # [Pa]
+      valve_safe_pa: 200000.0     # [Pa] module's own safe output (boot, NMT stop, RPDO timeout)
+      valve_rpdo_timeout_s: 0.1   # [s] module's RPDO deadline

@@ -1,0 +1,198 @@
+"""angle_sensor alone in-process against an emulated ADC module on a virtual CAN bus."""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+from typing import Any
+
+import can
+import pytest
+from pam_test_utils import spin_for, spin_until
+
+from pam_control.canbus.codec import CanConfig
+from pam_control.canbus.devices import AdcModuleEmulator
+from pam_control.nodes.angle_sensor import RAD_PER_COUNT
+
+CFG = CanConfig()
+
+
+class Pot:
+    """ADC plant: returns ``counts`` (or raises it if it is an exception)."""
+
+    def __init__(self, counts: Any = 2148) -> None:
+        self.counts = counts
+
+    def sample_adc(self, at: float | None = None) -> int:
+        if isinstance(self.counts, Exception):
+            raise self.counts
+        return self.counts
+
+
+class Bench:
+    """An angle_sensor, optionally an emulated ADC module, and a listening test node."""
+
+    def __init__(self, ctx: Any, pot: Pot | None, **params: Any) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from sensor_msgs.msg import JointState
+
+        from pam_control.nodes.angle_sensor import AngleSensor
+        from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
+
+        channel = f"as-{uuid.uuid4().hex[:8]}"
+        self.module = None
+        if pot is not None:
+            self.module_bus = can.Bus(interface="virtual", channel=channel)
+            self.module = AdcModuleEmulator(self.module_bus, pot, CFG)
+            self.module.start()
+        self.node = rclpy.create_node("tester", context=ctx, namespace="pam")
+        self.samples: list[tuple[int, Any]] = []
+        self.diags: list[Any] = []
+        clock = self.node.get_clock()
+        self.node.create_subscription(
+            JointState, "joint_states",
+            lambda m: self.samples.append((clock.now().nanoseconds, m)), QOS_CONTROL)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, QOS_STREAM)
+        overrides = [Parameter("can.channel", value=channel)]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.t_start = clock.now().nanoseconds
+        self.sensor = AngleSensor(context=ctx, parameter_overrides=overrides, namespace="pam")
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.sensor)
+        self.executor.add_node(self.node)
+
+    def _on_diag(self, msg: Any) -> None:
+        self.diags += [s for s in msg.status if s.name.endswith("angle_sensor")]
+
+    def close(self) -> None:
+        self.sensor.destroy_node()
+        self.node.destroy_node()
+        self.executor.shutdown()
+        if self.module is not None:
+            self.module.stop()
+            self.module_bus.shutdown()
+
+
+@pytest.fixture
+def bench(ros_context: Any) -> Iterator[Any]:
+    made: list[Bench] = []
+
+    def make(pot: Pot | None = None, **params: Any) -> Bench:
+        made.append(Bench(ros_context, pot, **params))
+        return made[-1]
+
+    yield make
+    for b in made:
+        b.close()
+
+
+def _stamp_ns(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_calibrated_angle_with_the_sample_stamp(bench: Any) -> None:
+    b = bench(Pot(2148))
+    assert spin_until(b.executor, lambda: len(b.samples) >= 40, 2.0)
+    received_ns, msg = b.samples[-1]
+    assert list(msg.name) == ["pam_joint"]
+    assert msg.position[0] == pytest.approx(100 * RAD_PER_COUNT, rel=1e-12)
+    assert msg.velocity[0] == 0.0
+    stamps = [_stamp_ns(m) for _, m in b.samples]
+    assert all(b.t_start <= s <= r for s, (r, _) in zip(stamps, b.samples, strict=True))
+    gaps = sorted(t1 - t0 for t0, t1 in zip(stamps, stamps[1:], strict=False))
+    assert gaps[len(gaps) // 2] == pytest.approx(5e6, abs=1e6)  # 200 Hz steady timer
+    assert b.sensor.samples >= 40 and sum(b.sensor.misses.values()) <= 2
+
+
+def test_calibration_parameters_at_runtime(bench: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    pot = Pot(2148)
+    b = bench(pot, **{"calibration.direction": -1})
+    assert spin_until(b.executor, lambda: len(b.samples) >= 3, 2.0)
+    assert b.samples[-1][1].position[0] == pytest.approx(-100 * RAD_PER_COUNT)
+    ok = b.sensor.set_parameters([Parameter("calibration.offset_counts", value=2148.0)])
+    assert ok[0].successful
+    pot.counts = 2158
+    n = len(b.samples)
+    assert spin_until(b.executor, lambda: len(b.samples) >= n + 3, 2.0)
+    _, last = b.samples[-1]
+    assert last.position[0] == pytest.approx(-10 * RAD_PER_COUNT)
+    # velocity: backward difference over the stamps (the step shows up once, then 0)
+    assert last.velocity[0] == 0.0
+    for name, value, words in (("calibration.direction", 2, "+1 or -1"),
+                               ("sample_timeout", 0.006, "sample_period"),
+                               ("calibration.max_counts", 5000, "can.adc_bits")):
+        result = b.sensor.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and words in result.reason, result.reason
+    assert b.sensor.get_parameter("calibration.direction").value == -1
+
+
+def test_dead_sensor_publishes_nothing_and_reports_error(bench: Any) -> None:
+    b = bench(None, max_consecutive_misses=3)
+    assert spin_until(b.executor, lambda: any(s.level == b"\x02" for s in b.diags), 2.0)
+    assert b.samples == []
+    assert b.sensor.misses["timeout"] >= 3
+    error = next(s for s in b.diags if s.level == b"\x02")
+    assert "missed" in error.message or "no valid angle" in error.message
+
+
+def test_invalid_and_implausible_readings_are_not_published(bench: Any) -> None:
+    pot = Pot(RuntimeError("wiper broken"))  # module flags SENSOR_FAULT
+    b = bench(pot)
+    assert spin_until(b.executor, lambda: b.sensor.misses["invalid"] >= 3, 2.0)
+    assert b.samples == []
+    pot.counts = 0  # a rail: open or shorted wiper
+    assert spin_until(b.executor, lambda: b.sensor.misses["out_of_range"] >= 3, 2.0)
+    assert b.samples == []
+    assert spin_until(b.executor, lambda: any(s.level == b"\x02" for s in b.diags), 2.0)
+    pot.counts = 2048
+    assert spin_until(b.executor, lambda: len(b.samples) >= 2, 2.0)
+    assert b.samples[-1][1].position[0] == 0.0
+    assert b.sensor.consecutive_misses == 0
+
+
+def test_deactivate_stops_sampling(bench: Any) -> None:
+    b = bench(Pot(2048))
+    assert spin_until(b.executor, lambda: len(b.samples) >= 3, 2.0)
+    b.sensor.trigger_deactivate()
+    spin_for(b.executor, 0.03)
+    n = len(b.samples)
+    spin_for(b.executor, 0.1)
+    assert len(b.samples) == n
+    b.sensor.trigger_activate()
+    assert spin_until(b.executor, lambda: len(b.samples) >= n + 3, 2.0)
+
+
+def test_help_prints_parameters(capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_control.nodes.angle_sensor import main
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "calibration.rad_per_count" in out and "sample_timeout" in out
+
+
+def test_config_yaml_equals_the_code_defaults(ros_context: Any) -> None:
+    from pathlib import Path
+
+    from pam_control.nodes.angle_sensor import PARAMS, AngleSensor
+
+    path = Path(__file__).resolve().parents[1] / "config" / "angle_sensor.yaml"
+    import yaml
+
+    def flat(d: dict[str, Any], prefix: str = "") -> set[str]:
+        return set().union(*(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k}
+                             for k, v in d.items()))
+
+    assert flat(yaml.safe_load(path.read_text())["/**"]["ros__parameters"]) == \
+        {spec.name for spec in PARAMS}
+    node = AngleSensor(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+    try:
+        for spec in PARAMS:
+            value = node.get_parameter(spec.name).value
+            assert (value, type(value)) == (spec.default, type(spec.default)), spec.name
+    finally:
+        node.destroy_node()

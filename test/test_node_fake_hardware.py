@@ -1,0 +1,186 @@
+"""fake_hardware alone, and composed with valve_driver + angle_sensor in one process (3 s smoke)."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from pam_test_utils import spin_for, spin_until
+
+from pam_control.nodes.angle_sensor import RAD_PER_COUNT
+
+
+@pytest.fixture
+def graph(ros_context: Any) -> Iterator[Any]:
+    """Make nodes on one private context and a fresh virtual CAN channel; destroy them after."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    channel = f"fh-{uuid.uuid4().hex[:8]}"
+    nodes: list[Any] = []
+
+    def make(cls: Any, **params: Any) -> Any:
+        overrides = [Parameter("can.channel", value=channel)]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        nodes.append(cls(context=ros_context, parameter_overrides=overrides, namespace="pam"))
+        return nodes[-1]
+
+    make.context = ros_context
+    make.tester = rclpy.create_node("tester", context=ros_context, namespace="pam")
+    nodes.append(make.tester)
+    yield make
+    for node in reversed(nodes):
+        node.destroy_node()
+
+
+def _executor(kind: str, context: Any, nodes: list[Any]) -> Any:
+    from pam_control.nodes.common import make_executor
+
+    executor = make_executor(kind, context)
+    for node in nodes:
+        executor.add_node(node)
+    return executor
+
+
+def test_true_state_layout_and_runtime_load(graph: Any) -> None:
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pam_control.nodes.common import QOS_STREAM
+    from pam_control.nodes.fake_hardware import FakeHardware
+
+    fake = graph(FakeHardware)
+    states: list[Any] = []
+    graph.tester.create_subscription(JointState, "fake_hardware/true_state", states.append,
+                                     QOS_STREAM)
+    executor = _executor("single", graph.context, [fake, graph.tester])
+    assert spin_until(executor, lambda: len(states) >= 5, 2.0)
+    t0, n0 = time.monotonic(), len(states)
+    spin_for(executor, 0.5)
+    assert 160.0 <= (len(states) - n0) / (time.monotonic() - t0) <= 210.0  # 200 Hz timer
+    msg = states[-1]
+    assert list(msg.name) == ["pam_joint", "muscle_1", "muscle_2", "load"]
+    assert abs(msg.position[0]) < 1e-6 and abs(msg.velocity[0]) < 1e-6  # at rest, P0/P0
+    assert list(msg.effort[1:3]) == pytest.approx([200e3, 200e3])
+    assert msg.position[3] == 0.0
+    assert fake.set_parameters([Parameter("load_mass", value=5.0)])[0].successful
+    assert spin_until(executor, lambda: states[-1].position[3] == 5.0, 1.0)
+    spin_for(executor, 0.2)
+    assert states[-1].position[0] < -0.01  # the load sags the joint (gravity torque)
+    assert not fake.set_parameters([Parameter("load_mass", value=-3.0)])[0].successful
+    assert fake.set_parameters([Parameter("load_mass", value=-1.0)])[0].successful  # preset's
+    assert spin_until(executor, lambda: states[-1].position[3] == 0.0, 1.0)
+    executor.shutdown()
+
+
+@pytest.mark.parametrize(("name", "value", "words"), [
+    ("rig_overrides", "{not_a_param: 1}", "not_a_param"),
+    ("rig_overrides", "[1, 2]", "mapping"),
+    ("rig_overrides", "{pulley_radius: -1.0}", "pulley_radius"),
+    ("preset", "moon", "preset"),
+    ("can.adc_node_id", 16, "adc_node_id"),
+])
+def test_bad_rig_parameters_are_refused_with_a_reason(
+        graph: Any, name: str, value: Any, words: str) -> None:
+    from rclpy.exceptions import ParameterException
+
+    from pam_control.nodes.fake_hardware import FakeHardware
+
+    with pytest.raises((ValueError, ParameterException), match=words):
+        graph(FakeHardware, **{name: value})
+
+
+def test_shutdown_safely_joins_the_emulator_thread(graph: Any) -> None:
+    from pam_control.nodes.fake_hardware import FakeHardware
+
+    fake = graph(FakeHardware, rig_overrides='{"valve_tau": 0.01}', seed=3)
+    assert fake.host.running and fake.rig.model.params.valve_tau == 0.01
+    fake.shutdown_safely()
+    assert not fake.host.running
+    fake.shutdown_safely()  # idempotent
+
+
+@pytest.mark.parametrize("executor_kind", ["single", "events"])
+def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_kind: str) -> None:
+    """3 s of fake_hardware + valve_driver + angle_sensor in one process, a +30 kPa 'controller'."""
+    from sensor_msgs.msg import FluidPressure, JointState
+
+    from pam_control.nodes.angle_sensor import AngleSensor
+    from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
+    from pam_control.nodes.fake_hardware import FakeHardware
+    from pam_control.nodes.valve_driver import ValveDriver
+
+    fake = graph(FakeHardware)
+    valve = graph(ValveDriver)
+    sensor = graph(AngleSensor)
+    tester = graph.tester
+    pub = tester.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
+    samples: list[tuple[int, float]] = []
+    states: list[Any] = []
+    command = FluidPressure(fluid_pressure=30e3)
+
+    def on_sample(msg: JointState) -> None:  # the controller's job: one command per sample
+        samples.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                        msg.position[0]))
+        command.header.stamp = msg.header.stamp
+        pub.publish(command)
+
+    tester.create_subscription(JointState, "joint_states", on_sample, QOS_CONTROL)
+    tester.create_subscription(JointState, "fake_hardware/true_state", states.append,
+                               QOS_STREAM)
+    executor = _executor(executor_kind, graph.context, [fake, valve, sensor, tester])
+    assert spin_until(executor, lambda: len(samples) >= 10, 3.0)
+    n0, accepted0 = len(samples), valve.accepted
+    t0 = time.monotonic()
+    spin_for(executor, 3.0)
+    elapsed = time.monotonic() - t0
+    rate = (len(samples) - n0) / elapsed
+    stamps = np.array([s for s, _ in samples[n0:]])
+    gaps = np.diff(stamps) * 1e-9
+    print(f"{executor_kind}: joint_states {rate:.1f} Hz, gap p50 {np.median(gaps) * 1e3:.2f} ms, "
+          f"max {gaps.max() * 1e3:.2f} ms, misses {sensor.misses}, valve latency "
+          f"{valve.latency_stats()}")
+    assert 180.0 <= rate <= 205.0
+    assert np.median(gaps) == pytest.approx(0.005, abs=0.0005)
+    assert valve.accepted - accepted0 >= 0.9 * (len(samples) - n0)
+    # dP > 0 (P1 > P2) turns theta positive: DC gain 0.595 deg/kPa -> about 0.31 rad
+    theta = samples[-1][1]
+    assert 0.15 < theta < 0.5
+    assert states and states[-1].position[0] == pytest.approx(theta, abs=50 * RAD_PER_COUNT)
+    assert list(states[-1].effort[1:3]) == pytest.approx([230e3, 170e3], abs=1e3)
+    executor.shutdown()
+
+
+def test_help_prints_parameters(capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_control.nodes.fake_hardware import main
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "rig_overrides" in out and "load_mass" in out and "can.interface" in out
+
+
+def test_config_yaml_equals_the_code_defaults(ros_context: Any) -> None:
+    from pathlib import Path
+
+    from pam_control.nodes.fake_hardware import PARAMS, FakeHardware
+
+    path = Path(__file__).resolve().parents[1] / "config" / "fake_hardware.yaml"
+    import yaml
+
+    def flat(d: dict[str, Any], prefix: str = "") -> set[str]:
+        return set().union(*(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k}
+                             for k, v in d.items()))
+
+    assert flat(yaml.safe_load(path.read_text())["/**"]["ros__parameters"]) == \
+        {spec.name for spec in PARAMS}
+    node = FakeHardware(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+    try:
+        for spec in PARAMS:
+            value = node.get_parameter(spec.name).value
+            assert (value, type(value)) == (spec.default, type(spec.default)), spec.name
+    finally:
+        node.destroy_node()

@@ -1,0 +1,20 @@
+# reference_generator parameters (ROS 2 params file; defaults = the code's, see
+# msg_docs/reference_generator.md). Angles in rad, frequencies in Hz, times in s.
+/**:
+  ros__parameters:
+    trajectory: mixed_sine       # sine | mixed_sine | step | ramp | chirp | constant
+    amplitude: 0.3490658503988659  # 20 deg; mixed_sine: first component (second 0.64x) [rad]
+    frequency: 0.5               # [Hz]
+    offset: 0.0                  # [rad]; step/ramp initial, constant value
+    phase: 0.0                   # [rad] (sine, chirp)
+    frequency_end: 2.0           # chirp end frequency [Hz]
+    chirp_duration: 10.0         # [s]
+    step_time: 1.0               # [s]
+    ramp_rate: 0.17453292519943295  # 10 deg/s [rad/s]
+    ramp_start: 1.0              # [s]
+    start_blend: 1.0             # blend from the held position on ~/start [s]; 0 = jump
+    horizon: 0.25                # window look-ahead [s]
+    publish_rate: 50.0           # [Hz], read-only
+    sample_period: 0.005         # window point spacing [s], read-only
+    joint_name: pam_joint        # read-only
+    autostart: true              # read-only

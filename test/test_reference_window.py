@@ -1,0 +1,157 @@
+"""Window maths of pam_control.core.reference_window (no ROS)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pam_control.core.reference_window import (
+    COVERED,
+    EARLY,
+    NO_WINDOW,
+    STALE,
+    HermiteTrajectory,
+    ReferenceWindow,
+    StartBlend,
+    WindowStore,
+    grid_floor_ns,
+    hermite,
+    sample_trajectory,
+)
+from pam_control.core.trajectories import make_trajectory
+
+T = 0.005
+T_NS = 5_000_000
+T0 = 1_700_000_000_123_000_000  # an absolute ROS time [ns]
+
+
+def uniform_window(traj, t_rel0: float = 0.0, n: int = 51, t0_ns: int = T0) -> ReferenceWindow:
+    offsets = np.arange(n) * T
+    pos, vel = sample_trajectory(traj, t_rel0 + offsets)
+    return ReferenceWindow.from_points(t0_ns, offsets, pos, vel)
+
+
+def test_hermite_end_points_and_cubic_exact() -> None:
+    assert hermite(1.0, 5.0, 2.0, -3.0, 0.1, 0.0) == 1.0
+    assert hermite(1.0, 5.0, 2.0, -3.0, 0.1, 1.0) == 2.0
+
+    def cubic(t: float) -> float:
+        return 0.3 - 2.0 * t + 4.0 * t ** 2 - 7.0 * t ** 3
+
+    def dcubic(t: float) -> float:
+        return -2.0 + 8.0 * t - 21.0 * t ** 2
+
+    h = 0.2
+    for sigma in (0.1, 0.37, 0.5, 0.93):
+        got = hermite(cubic(0.1), dcubic(0.1), cubic(0.1 + h), dcubic(0.1 + h), h, sigma)
+        assert got == pytest.approx(cubic(0.1 + sigma * h), abs=1e-12)
+
+
+def test_grid_floor() -> None:
+    assert grid_floor_ns(T0 + 12_345_678, T0, T_NS) == T0 + 10_000_000
+    assert grid_floor_ns(T0 + 10_000_000, T0, T_NS) == T0 + 10_000_000
+    assert grid_floor_ns(T0 - 1, T0, T_NS) == T0 - T_NS
+
+
+def test_window_matches_analytic_mixed_sine() -> None:
+    traj = make_trajectory("mixed_sine", frequency=0.5)
+    w = uniform_window(traj, t_rel0=1.234)
+    assert w.period == pytest.approx(T)
+    assert w.end_ns == T0 + 50 * T_NS
+    errors = []
+    for dt_ns in np.linspace(0, 50 * T_NS, 997).astype(int):
+        errors.append(w(T0 + int(dt_ns)) - traj(1.234 + dt_ns * 1e-9))
+    # h^4 max|y(4)| / 384 for the mixed sine at 0.5 Hz: ~3e-9 deg (plus rounding)
+    assert max(abs(e) for e in errors) < 1e-6
+    assert w(T0 - 10**9) == w.positions[0]
+    assert w(T0 + 10**9) == w.positions[-1]
+
+
+def test_window_without_velocities_uses_finite_differences() -> None:
+    traj = make_trajectory("sine", amplitude=10.0, frequency=1.0)
+    offsets = np.arange(51) * T
+    pos, _ = sample_trajectory(traj, offsets)
+    w = ReferenceWindow.from_points(T0, offsets, pos, None)
+    assert w(T0 + 62_500_000) == pytest.approx(traj(0.0625), abs=1e-4)
+
+
+def test_window_shift_and_nonuniform() -> None:
+    w = ReferenceWindow.from_points(T0, [0.01, 0.02, 0.05], [1.0, 2.0, 5.0], [100.0] * 3)
+    assert w.t0_ns == T0 + 10_000_000 and w.offsets[0] == 0.0
+    assert w.period == 0.0
+    assert w(T0 + 35_000_000) == pytest.approx(3.5)  # a line: Hermite exact
+
+
+@pytest.mark.parametrize("bad", [
+    dict(offsets=[], positions=[]),
+    dict(offsets=[0.0, 0.01], positions=[1.0]),
+    dict(offsets=[0.0, 0.0], positions=[1.0, 2.0]),
+    dict(offsets=[0.0, 0.01], positions=[1.0, math.nan]),
+    dict(offsets=[0.0, 0.01], positions=[1.0, 2.0], velocities=[0.0, math.inf]),
+])
+def test_window_rejects_bad_points(bad: dict) -> None:
+    with pytest.raises(ValueError):
+        ReferenceWindow.from_points(T0, **bad)
+
+
+def test_store_lookup_statuses() -> None:
+    store = WindowStore(depth=2)
+    assert store.lookup(T0, T0 + T_NS)[2] == NO_WINDOW
+    traj = make_trajectory("ramp", final=100.0, rate=100.0)  # 100 deg/s from t = 0
+    old = uniform_window(traj, 0.0, t0_ns=T0)
+    new = uniform_window(traj, 0.02, t0_ns=T0 + 20_000_000)
+    store.add(old)
+    store.add(new)
+    # both cover: the newest is used
+    y0, y1, st = store.lookup(T0 + 30_000_000, T0 + 35_000_000)
+    assert st == COVERED and y0 == pytest.approx(3.0) and y1 == pytest.approx(3.5)
+    # the sample precedes the newest window: the older one covers both
+    y0, y1, st = store.lookup(T0 + 19_000_000, T0 + 24_000_000)
+    assert st == COVERED and y0 == pytest.approx(1.9)
+    # neither covers t_k: t_k + T covered by the newest, first point held
+    store2 = WindowStore(depth=1)
+    store2.add(new)
+    y0, y1, st = store2.lookup(T0 + 18_000_000, T0 + 23_000_000)
+    assert st == EARLY and y0 == pytest.approx(2.0) and y1 == pytest.approx(2.3)
+    # beyond every window: stale, the newest window's last point held
+    end = new.end_ns
+    y0, y1, st = store.lookup(end + 1, end + 1 + T_NS)
+    assert st == STALE and y0 == y1 == new.positions[-1]
+    store.clear()
+    assert len(store) == 0 and store.newest is None
+
+
+def test_hermite_trajectory_through_points() -> None:
+    times = [0.0, 0.5, 1.0, 2.0]
+    pos = [0.0, 1.0, 0.5, 2.0]
+    vel = [0.0, 1.0, -1.0, 0.0]
+    traj = HermiteTrajectory(times, pos, vel)
+    assert traj.position(np.array(times)) == pytest.approx(pos)
+    assert traj.velocity(np.array(times[:-1])) == pytest.approx(vel[:-1])
+    assert traj(-1.0) == 0.0 and traj(5.0) == 2.0
+    assert traj.velocity(5.0) == 0.0
+    # derivative consistent with the position
+    t = np.linspace(0.01, 1.99, 50)
+    num = (traj.position(t + 1e-6) - traj.position(t - 1e-6)) / 2e-6
+    assert traj.velocity(t) == pytest.approx(num, abs=1e-5)
+    with pytest.raises(ValueError):
+        HermiteTrajectory([0.0, 1.0], [0.0, 1.0], [0.0])
+
+
+def test_start_blend_continuous() -> None:
+    base = make_trajectory("sine", amplitude=20.0, frequency=0.5)
+    blend = StartBlend(base, hold=12.0, duration=1.0)
+    assert blend(0.0) == pytest.approx(12.0)
+    assert float(blend.velocity(0.0)) == pytest.approx(float(base.velocity(0.0)))
+    for t in (1.0, 1.5, 3.0):
+        assert blend(t) == pytest.approx(base(t))
+    t = np.linspace(0.0, 2.0, 2001)
+    assert np.max(np.abs(np.diff(blend.position(t)))) < 0.1  # no jump
+    assert StartBlend(base, hold=12.0, duration=0.0)(0.0) == pytest.approx(0.0)
+
+
+def test_sample_plain_callable() -> None:
+    pos, vel = sample_trajectory(lambda t: 3.0 * t, np.array([0.0, 1.0]))
+    assert pos == pytest.approx([0.0, 3.0]) and vel == pytest.approx([3.0, 3.0])

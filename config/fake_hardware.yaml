@@ -11,7 +11,7 @@
     # CAN bus, read-only; must be identical in every CAN-side node on one bus
     # (msg_docs/can_protocol.md). interface: virtual | socketcan | pcan | kvaser | ...
     can:
-      interface: "virtual"        # 'virtual' connects buses inside one process only
+      interface: "inproc"         # 'inproc'/'virtual' connect buses inside one process only
       channel: "pam0"             # can0 / vcan0 on SocketCAN
       bitrate: 0                  # [bit/s] 0 = driver default (SocketCAN: set with ip link)
       valve_node_id: 16           # 0x10

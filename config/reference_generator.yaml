@@ -13,8 +13,9 @@
     ramp_rate: 0.17453292519943295  # 10 deg/s [rad/s]
     ramp_start: 1.0              # [s]
     start_blend: 1.0             # blend from the held position on ~/start [s]; 0 = jump
-    horizon: 0.25                # window look-ahead [s]
-    publish_rate: 50.0           # [Hz], read-only
-    sample_period: 0.005         # window point spacing [s], read-only
+    horizon: 0.5                 # window look-ahead [s]
+    publish_rate: 5.0            # [Hz], read-only
+    point_spacing: 0.025         # window point spacing [s], read-only (Hermite interpolation)
+    sample_period: 0.005         # the loop's sample time [s], read-only
     joint_name: pam_joint        # read-only
     autostart: true              # read-only

@@ -6,10 +6,10 @@ import uuid
 from collections.abc import Iterator
 from typing import Any
 
-import can
 import pytest
 from pam_test_utils import spin_for, spin_until
 
+from pam_control.canbus.bus import open_bus
 from pam_control.canbus.codec import CanConfig
 from pam_control.canbus.devices import AdcModuleEmulator
 from pam_control.nodes.angle_sensor import RAD_PER_COUNT
@@ -32,7 +32,8 @@ class Pot:
 class Bench:
     """An angle_sensor, optionally an emulated ADC module, and a listening test node."""
 
-    def __init__(self, ctx: Any, pot: Pot | None, **params: Any) -> None:
+    def __init__(self, ctx: Any, pot: Pot | None, interface: str = "inproc",
+                 **params: Any) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -45,7 +46,7 @@ class Bench:
         channel = f"as-{uuid.uuid4().hex[:8]}"
         self.module = None
         if pot is not None:
-            self.module_bus = can.Bus(interface="virtual", channel=channel)
+            self.module_bus = open_bus(interface, channel)
             self.module = AdcModuleEmulator(self.module_bus, pot, CFG)
             self.module.start()
         self.node = rclpy.create_node("tester", context=ctx, namespace="pam")
@@ -56,7 +57,8 @@ class Bench:
             JointState, "joint_states",
             lambda m: self.samples.append((clock.now().nanoseconds, m)), QOS_CONTROL)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, QOS_STREAM)
-        overrides = [Parameter("can.channel", value=channel)]
+        overrides = [Parameter("can.channel", value=channel),
+                     Parameter("can.interface", value=interface)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.t_start = clock.now().nanoseconds
         self.sensor = AngleSensor(context=ctx, parameter_overrides=overrides, namespace="pam")
@@ -76,12 +78,13 @@ class Bench:
             self.module_bus.shutdown()
 
 
-@pytest.fixture
-def bench(ros_context: Any) -> Iterator[Any]:
+@pytest.fixture(params=["inproc", "virtual"])
+def bench(ros_context: Any, request: Any) -> Iterator[Any]:
+    """Benches on pam_control's in-process bus and on python-can's virtual bus."""
     made: list[Bench] = []
 
     def make(pot: Pot | None = None, **params: Any) -> Bench:
-        made.append(Bench(ros_context, pot, **params))
+        made.append(Bench(ros_context, pot, request.param, **params))
         return made[-1]
 
     yield make

@@ -11,7 +11,7 @@ import yaml
 from pam_test_utils import spin_for, spin_until
 
 NS = "/h6ref"
-T_NS = 5_000_000
+T_NS = 25_000_000  # point_spacing
 JOINT = "pam_joint"
 
 
@@ -98,17 +98,17 @@ def test_window_timing_and_content(sine: Harness) -> None:
     for arrival, msg in got:
         t0, tfs, pos, vel = window_arrays(msg)
         assert list(msg.joint_names) == [JOINT]
-        assert len(msg.points) == 51  # 0.25 s / 5 ms + 1
-        assert np.array_equal(tfs, np.arange(51) * T_NS)
+        assert len(msg.points) == 21  # 0.5 s / 25 ms + 1
+        assert np.array_equal(tfs, np.arange(21) * T_NS)
         assert (t0 - origin) % T_NS == 0  # on the trajectory's grid
-        assert t0 <= arrival < t0 + T_NS + 50_000_000  # from the publish time, rounded down
+        assert t0 <= arrival < t0 + T_NS + 100_000_000  # from the publish time, rounded down
         t = (t0 - origin) * 1e-9 + tfs * 1e-9
         w = 2 * math.pi
         assert pos == pytest.approx(0.3 * np.sin(w * t + 0.2), abs=1e-12)
         assert vel == pytest.approx(0.3 * w * np.cos(w * t + 0.2), abs=1e-12)
         t0s.append(t0)
     gaps = np.diff(t0s[1:])  # the first window is published at start, off the timer
-    assert np.all(gaps % T_NS == 0) and np.median(gaps) == 20_000_000
+    assert np.all(gaps % T_NS == 0) and np.median(gaps) == 200_000_000  # 5 Hz
 
 
 def test_mixed_sine_default_is_the_papers(ros_context) -> None:
@@ -152,16 +152,16 @@ def test_parameter_changes_apply_on_next_start(sine: Harness) -> None:
 
     res = sine.node.set_parameters([Parameter("horizon", value=0.02)])[0]
     assert not res.successful and "horizon" in res.reason
-    assert sine.node.get_parameter("horizon").value == 0.25
+    assert sine.node.get_parameter("horizon").value == 0.5
     res = sine.node.set_parameters([Parameter("frequency", value=2.0)])[0]
     assert res.successful
     assert sine.node.trajectory.frequency == 1.0  # still the running one
     sine.call("start")
     assert sine.node.trajectory.frequency == 2.0
-    res = sine.node.set_parameters([Parameter("horizon", value=0.1)])[0]
+    res = sine.node.set_parameters([Parameter("horizon", value=0.3)])[0]
     assert res.successful
     (_, msg), = sine.collect(1)
-    assert len(msg.points) == 21
+    assert len(msg.points) == 13  # 0.3 s / 25 ms + 1
 
 
 def test_external_trajectory(sine: Harness) -> None:

@@ -10,8 +10,9 @@ from typing import Any
 
 import can
 import pytest
-from pam_test_utils import spin_for, spin_until
+from pam_test_utils import spin_for, spin_until, wait_until
 
+from pam_control.canbus.bus import open_bus
 from pam_control.canbus.codec import CanConfig, decode_valve_setpoints
 from pam_control.canbus.devices import ValveModuleEmulator
 
@@ -38,7 +39,8 @@ class Plant:
 class Rig:
     """A valve_driver, a test node, an emulated valve module and a CAN sniffer."""
 
-    def __init__(self, ctx: Any, channel: str, **params: Any) -> None:
+    def __init__(self, ctx: Any, channel: str, interface: str = "inproc",
+                 **params: Any) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
@@ -47,11 +49,12 @@ class Rig:
         from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
         from pam_control.nodes.valve_driver import ValveDriver
 
-        self.module_bus = can.Bus(interface="virtual", channel=channel)
+        self.module_bus = open_bus(interface, channel)
         self.module = ValveModuleEmulator(self.module_bus, Plant(), CFG)
         self.module.start()
-        self.sniffer = can.Bus(interface="virtual", channel=channel)
-        overrides = [Parameter("can.channel", value=channel)]
+        self.sniffer = open_bus(interface, channel)
+        overrides = [Parameter("can.channel", value=channel),
+                     Parameter("can.interface", value=interface)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.driver = ValveDriver(context=ctx, parameter_overrides=overrides, namespace="pam")
         self.node = ctx_node = rclpy.create_node("tester", context=ctx, namespace="pam")
@@ -105,12 +108,13 @@ class Rig:
         self.sniffer.shutdown()
 
 
-@pytest.fixture
-def make_rig(ros_context: Any) -> Iterator[Any]:
+@pytest.fixture(params=["inproc", "virtual"])
+def make_rig(ros_context: Any, request: Any) -> Iterator[Any]:
+    """Rigs on pam_control's in-process bus and on python-can's virtual bus."""
     rigs: list[Rig] = []
 
     def make(**params: Any) -> Rig:
-        rig = Rig(ros_context, f"vd-{uuid.uuid4().hex[:8]}", **params)
+        rig = Rig(ros_context, f"vd-{uuid.uuid4().hex[:8]}", request.param, **params)
         rigs.append(rig)
         return rig
 
@@ -134,8 +138,9 @@ def test_eq1_and_clamping_on_the_frames(make_rig: Any) -> None:
     assert list(rig.setpoints[-1].name) == ["muscle_1", "muscle_2"]
     assert rig.driver.latency_samples_ns().size == 2
     assert 0.0 < rig.driver.latency_stats()["max"] < 0.5
-    # the module received and applied them (NMT started by the activation)
-    assert (250e3, 150e3) in rig.module.plant.setpoints
+    # the module received and applied them (NMT started by the activation); on 'virtual' the
+    # module answers from its own thread, so wait for it
+    assert wait_until(lambda: (250e3, 150e3) in rig.module.plant.setpoints, 2.0)
 
 
 def test_nonfinite_and_stale_commands_are_rejected(make_rig: Any) -> None:

@@ -155,3 +155,22 @@ def test_start_blend_continuous() -> None:
 def test_sample_plain_callable() -> None:
     pos, vel = sample_trajectory(lambda t: 3.0 * t, np.array([0.0, 1.0]))
     assert pos == pytest.approx([0.0, 3.0]) and vel == pytest.approx([3.0, 3.0])
+
+
+@pytest.mark.parametrize(("kind", "freq"), [("mixed_sine", 0.8), ("sine", 1.0)])
+def test_hermite_at_25ms_spacing_is_accurate_for_the_papers_references(kind, freq) -> None:
+    """The generator's default point_spacing (25 ms) loses < 1e-5 rad to interpolation."""
+    from pam_control.core.reference_window import ReferenceWindow
+    from pam_control.core.trajectories import make_trajectory
+
+    kw = {"amplitude": 20.0} if kind == "sine" else {}
+    traj = make_trajectory(kind, frequency=freq, **kw)
+    deg = np.pi / 180.0
+    offsets = np.arange(21) * 0.025
+    t0 = 0.37
+    window = ReferenceWindow.from_points(
+        int(t0 * 1e9), offsets, traj.position(t0 + offsets) * deg,
+        traj.velocity(t0 + offsets) * deg)
+    t = np.linspace(0.0, 0.5, 2001)
+    got = np.array([window(int((t0 + x) * 1e9)) for x in t])
+    assert np.max(np.abs(got - traj.position(t0 + t) * deg)) < 1e-5

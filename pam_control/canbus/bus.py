@@ -12,7 +12,10 @@ from typing import Any
 
 import can
 
-__all__ = ["CanBusError", "Timebase", "make_message", "open_bus"]
+__all__ = ["INPROC", "CanBusError", "Timebase", "make_message", "open_bus"]
+
+INPROC = "inproc"
+"""Interface name of :class:`pam_control.canbus.inproc.InProcessBus`."""
 
 
 class CanBusError(RuntimeError):
@@ -37,7 +40,9 @@ def open_bus(
     Parameters
     ----------
     interface
-        python-can interface name (``virtual``, ``socketcan``, ``pcan``, ``kvaser``, ...).
+        python-can interface name (``virtual``, ``socketcan``, ``pcan``, ``kvaser``, ...), or
+        ``inproc``: pam_control's in-process bus (:mod:`pam_control.canbus.inproc`), on which
+        the fake rig's emulated modules answer in the sender's thread.
     channel
         Channel name of that interface (``can0``, ``vcan0``, any string for ``virtual``).
     bitrate
@@ -60,6 +65,12 @@ def open_bus(
         The interface's backend failed to open the channel (message includes the cause
         and a hint).
     """
+    if interface == INPROC:
+        if channel is None or (isinstance(channel, str) and not channel.strip()):
+            raise ValueError(f"CAN channel must be a non-empty name, got {channel!r}")
+        from pam_control.canbus.inproc import InProcessBus
+
+        return InProcessBus(channel, **kw)
     if not isinstance(interface, str) or interface not in can.VALID_INTERFACES:
         raise ValueError(
             f"unknown CAN interface {interface!r}; valid: {', '.join(sorted(can.VALID_INTERFACES))}"

@@ -15,7 +15,11 @@ measured once when the host starts; a frame without timestamp uses "now". A plan
 method without an ``at`` parameter is called without it.
 
 Threading: a :class:`DeviceHost` serves any number of modules from **one bus and one
-thread** (receive, decode, dispatch, heartbeat and RPDO-deadline timers, all sends). Use
+thread** (receive, decode, dispatch, heartbeat and RPDO-deadline timers, all sends). On the
+``inproc`` interface (:mod:`pam_control.canbus.inproc`) frames are instead dispatched in the
+sender's thread, under the host's lock, and the thread only runs the modules' timers: the
+modules answer before ``send`` returns, without the two thread wake-ups a SYNC round trip
+costs on ``virtual``. Use
 ``DeviceHost.for_plant(bus, plant, cfg)`` for the fake rig. A single module can also be run
 alone with its own ``start()``/``stop()`` (it then creates its own host); two modules run
 that way need two Bus objects, since two threads reading one Bus would steal each
@@ -29,7 +33,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol, TypeVar
 
 import can
@@ -68,6 +72,7 @@ from pam_control.canbus.codec import (
     encode_heartbeat,
     encode_valve_status,
 )
+from pam_control.canbus.inproc import InProcessBus
 
 __all__ = ["AdcModuleEmulator", "DeviceHost", "Plant", "ValveModuleEmulator"]
 
@@ -459,6 +464,7 @@ class DeviceHost:
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread: threading.Thread | None = None
+        self._lock = threading.RLock()
 
     @classmethod
     def for_plant(cls, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> DeviceHost:
@@ -537,41 +543,62 @@ class DeviceHost:
         self.sent += 1
         return True
 
+    def _dispatch(self, msg: can.Message) -> None:
+        """Decode one received frame and hand it to every module."""
+        self.received += 1
+        rec = self.decoder.decode_message(msg)
+        if rec is None:
+            return
+        now = time.monotonic()
+        t_event = self.timebase.to_monotonic(msg.timestamp, now)
+        for m in self.modules:
+            try:
+                m._on_record(rec, t_event, now)
+            except Exception as exc:  # noqa: BLE001 - keep serving the bus
+                self.errors += 1
+                m._fault(f"handling {type(rec).__name__}", exc)
+
+    def _dispatch_inline(self, msg: can.Message) -> None:
+        """Responder of an ``inproc`` bus: runs in the sender's thread."""
+        with self._lock:
+            self._dispatch(msg)
+
+    def _poll(self) -> float:
+        """Run the modules' timers (heartbeats, RPDO timeout); return the next deadline."""
+        now = time.monotonic()
+        deadline = _INF
+        for m in self.modules:
+            m._poll(now)
+            d = m._next_deadline()
+            if d < deadline:
+                deadline = d
+        return deadline
+
     def _run(self) -> None:
-        mods: Iterable[_ModuleEmulator] = self.modules
-        bus, dec, tb = self.bus, self.decoder, self.timebase
-        mono = time.monotonic
+        bus = self.bus
+        inline = isinstance(bus, InProcessBus)
         try:
-            now = mono()
-            for m in mods:
-                m._boot(now)
+            with self._lock:
+                now = time.monotonic()
+                for m in self.modules:
+                    m._boot(now)
+            if inline:
+                bus.set_responder(self._dispatch_inline)
             self._ready.set()
             while not self._stop.is_set():
-                now = mono()
-                deadline = _INF
-                for m in mods:
-                    m._poll(now)
-                    d = m._next_deadline()
-                    if d < deadline:
-                        deadline = d
-                wait = min(max(deadline - mono(), 0.0), self.max_block_s)
+                with self._lock:
+                    deadline = self._poll()
+                wait = min(max(deadline - time.monotonic(), 0.0), self.max_block_s)
+                if inline:
+                    self._stop.wait(wait)
+                    continue
                 msg = bus.recv(wait)
-                if msg is None:
-                    continue
-                self.received += 1
-                rec = dec.decode_message(msg)
-                if rec is None:
-                    continue
-                now = mono()
-                t_event = tb.to_monotonic(msg.timestamp, now)
-                for m in mods:
-                    try:
-                        m._on_record(rec, t_event, now)
-                    except Exception as exc:  # noqa: BLE001 - keep serving the bus
-                        self.errors += 1
-                        m._fault(f"handling {type(rec).__name__}", exc)
+                if msg is not None:
+                    self._dispatch(msg)
         except Exception as exc:  # noqa: BLE001 - bus failure: record, end thread
             self.error = exc
             _log.error("CAN device host stopped: %s: %s", type(exc).__name__, exc)
         finally:
+            if inline:
+                bus.set_responder(None)
             self._ready.set()

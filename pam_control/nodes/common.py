@@ -485,8 +485,11 @@ CAN_BUS_KEYS = ("can.interface", "can.channel", "can.bitrate")
 def _check_can_interface(value: str) -> str | None:
     import can
 
-    if value not in can.VALID_INTERFACES:
-        return f"can.interface must be one of {sorted(can.VALID_INTERFACES)}, got {value!r}"
+    from pam_control.canbus.bus import INPROC
+
+    if value != INPROC and value not in can.VALID_INTERFACES:
+        valid = sorted([INPROC, *can.VALID_INTERFACES])
+        return f"can.interface must be one of {valid}, got {value!r}"
     return None
 
 
@@ -506,10 +509,13 @@ def can_param_specs() -> tuple[ParamSpec, ...]:
     d = CanConfig()
     ro = {"read_only": True}
     return (
-        ParamSpec("can.interface", "virtual", "python-can interface (virtual, socketcan, "
-                  "pcan, kvaser, ...); 'virtual' connects buses inside one process only",
+        ParamSpec("can.interface", "inproc", "python-can interface (socketcan, pcan, "
+                  "kvaser, ..., virtual) or 'inproc' (pam_control's in-process bus: the fake "
+                  "rig's modules answer in the sender's thread); 'inproc' and 'virtual' "
+                  "connect buses inside one process only",
                   check=_check_can_interface, **ro),
-        ParamSpec("can.channel", "pam0", "CAN channel (can0, vcan0; any name on 'virtual')",
+        ParamSpec("can.channel", "pam0",
+                  "CAN channel (can0, vcan0; any name on 'inproc'/'virtual')",
                   check=_check_nonempty, **ro),
         ParamSpec("can.bitrate", 0, "bit rate for adapters that set it; 0 = driver default "
                   "(SocketCAN: set with ip link)", range=(0, 1_000_000), units="bit/s", **ro),

@@ -1,7 +1,7 @@
 """reference_generator: look-ahead windows of the joint reference for the controller.
 
 Every ``1/publish_rate`` s (steady clock) it publishes on ``reference`` a
-``trajectory_msgs/JointTrajectory`` window: points every ``sample_period`` from the publish
+``trajectory_msgs/JointTrajectory`` window: points every ``point_spacing`` from the publish
 time rounded down to the trajectory's grid, over ``horizon``; ``header.stamp`` is the ROS time
 of ``points[0]``. The controller interpolates y*(t_k) and y*(t_k + T) at each sample stamp
 from it (cubic Hermite), so the reference adds no sample of lag. Trajectories come from
@@ -76,12 +76,17 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("start_blend", 1.0, "~/start from a held position blends into the trajectory "
               "over this time (smoothstep, position and velocity continuous); 0 = jump",
               units="s", range=(0.0, 60.0)),
-    ParamSpec("horizon", 0.25, "Look-ahead of each window (>= 1/publish_rate + "
-              "2 sample_period)", units="s", range=(0.01, 10.0)),
-    ParamSpec("publish_rate", 50.0, "Window publishing rate (steady clock)", units="Hz",
+    ParamSpec("horizon", 0.5, "Look-ahead of each window (>= 1/publish_rate + "
+              "2 sample_period + point_spacing)", units="s", range=(0.01, 10.0)),
+    ParamSpec("publish_rate", 5.0, "Window publishing rate (steady clock); each window costs "
+              "the executor ~0.2 ms, so it is kept low", units="Hz",
               range=(1.0, 1000.0), read_only=True),
-    ParamSpec("sample_period", 0.005, "Spacing of the window points (the loop's sample "
-              "time)", units="s", range=(0.0005, 0.1), read_only=True),
+    ParamSpec("point_spacing", 0.025, "Spacing of the window points; the controller "
+              "interpolates positions and velocities by cubic Hermite (error < 1e-5 rad at "
+              "25 ms for the paper's references)", units="s", range=(0.0005, 0.1),
+              read_only=True),
+    ParamSpec("sample_period", 0.005, "The loop's sample time T (the controller needs "
+              "y*(t_k + T) covered)", units="s", range=(0.0005, 0.1), read_only=True),
     ParamSpec("joint_name", "pam_joint", "Joint name in the windows and in external "
               "trajectories", read_only=True),
     ParamSpec("autostart", True, "Start the trajectory at t = 0 when the node starts "
@@ -190,7 +195,7 @@ class ReferenceGenerator(Node):
                                      on_change=self._on_params)
         p = self.params
         self._joint = p["joint_name"]
-        self._period_ns = round(p["sample_period"] * NS_PER_S)
+        self._period_ns = round(p["point_spacing"] * NS_PER_S)
         self._clock = self.get_clock()
         self.state = "idle"
         self._traj: Any = None
@@ -214,10 +219,12 @@ class ReferenceGenerator(Node):
 
     # ------------------------------------------------------------------ parameters
     def _cross_check(self, values: dict[str, Any]) -> str | None:
-        minimum = 1.0 / values["publish_rate"] + 2.0 * values["sample_period"]
+        minimum = (1.0 / values["publish_rate"] + 2.0 * values["sample_period"]
+                   + values["point_spacing"])
         if values["horizon"] < minimum - 1e-12:
             return (f"horizon ({values['horizon']} s) must be >= 1/publish_rate + "
-                    f"2 sample_period = {minimum:.4f} s, or windows stop covering t_k + T")
+                    f"2 sample_period + point_spacing = {minimum:.4f} s, or windows stop "
+                    "covering t_k + T")
         try:
             build_trajectory(values)
         except ValueError as exc:
@@ -233,7 +240,7 @@ class ReferenceGenerator(Node):
 
     def _build_message(self) -> None:
         """Pre-allocate the window message: point times are fixed offsets i·T."""
-        n = int(math.floor(self.params["horizon"] / self.params["sample_period"] + 1e-9)) + 1
+        n = int(math.floor(self.params["horizon"] / self.params["point_spacing"] + 1e-9)) + 1
         self._msg.joint_names = [self._joint]
         points = []
         for i in range(n):

@@ -1,0 +1,104 @@
+"""``inproc``: a python-can bus between the buses of one process, with synchronous responders.
+
+python-can's ``virtual`` interface deep-copies every frame into a queue per bus, and an emulated
+module that answers from a thread of its own costs two thread wake-ups per SYNC round trip
+(about 0.2 ms median, 0.5 ms p99 measured in the composed graph here) — time that a real module
+on a 1 Mbit/s bus does not take, and that counts against the loop's sample->valve budget.
+
+:class:`InProcessBus` is a :class:`can.BusABC` like any other, so the drivers use it unchanged
+(``send``/``recv``, filters, ``shutdown``). Frames go to every other bus on the same channel.
+A bus with a *responder* (:meth:`InProcessBus.set_responder`, used by
+:class:`~pam_control.canbus.devices.DeviceHost`) has each frame handed to it in the sender's
+thread instead of queued: the emulated module has answered by the time ``send`` returns, as
+a real module answers within the frame time. Timestamps are ``time.time()`` at send, as with
+``virtual``.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+__all__ = ["InProcessBus", "INTERFACE"]
+
+INTERFACE = "inproc"
+_channels: dict[Any, list[InProcessBus]] = {}
+_channels_lock = threading.Lock()
+
+
+class InProcessBus(can.BusABC):
+    """A bus on the in-process channel ``channel`` (any hashable name).
+
+    Parameters
+    ----------
+    channel
+        Channel name; buses with the same name in this process hear each other.
+    receive_own_messages
+        Whether this bus also receives what it sends.
+    **kwargs
+        Passed to :class:`can.BusABC` (e.g. ``can_filters``).
+    """
+
+    def __init__(self, channel: Any = "pam", receive_own_messages: bool = False,
+                 **kwargs: Any) -> None:
+        super().__init__(channel=channel, **kwargs)
+        self.channel_id = channel
+        self.channel_info = f"in-process bus channel {channel!r}"
+        self.receive_own_messages = receive_own_messages
+        self._queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self._responder: Callable[[can.Message], None] | None = None
+        self._open = True
+        with _channels_lock:
+            self._peers = _channels.setdefault(channel, [])
+            self._peers.append(self)
+
+    def set_responder(self, responder: Callable[[can.Message], None] | None) -> None:
+        """Hand frames for this bus to ``responder`` in the sender's thread (None: queue)."""
+        self._responder = responder
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Deliver ``msg`` to every other bus of the channel (responders first-come, inline)."""
+        if not self._open:
+            raise can.CanOperationError("bus is shut down")
+        stamp = time.time()
+        for peer in tuple(self._peers):
+            if peer is self and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=stamp, arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
+                channel=self.channel_id, is_rx=peer is not self, check=False)
+            responder = peer._responder
+            if responder is not None:
+                responder(copy)
+            else:
+                peer._queue.put(copy)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self._open:
+            raise can.CanOperationError("bus is shut down")
+        try:
+            if timeout is None:
+                return self._queue.get(), False
+            if timeout <= 0:
+                return self._queue.get_nowait(), False
+            return self._queue.get(timeout=timeout), False
+        except queue.Empty:
+            return None, False
+
+    def shutdown(self) -> None:
+        """Leave the channel; frames are no longer delivered to this bus."""
+        if self._open:
+            self._open = False
+            with _channels_lock:
+                if self in self._peers:
+                    self._peers.remove(self)
+                if not self._peers:
+                    _channels.pop(self.channel_id, None)
+        super().shutdown()

@@ -1,0 +1,124 @@
+"""Graph mode of ``experiments``: a scenario through the real ROS graph, in real time.
+
+:func:`run_spec` starts the bringup graph (fake rig, both drivers, reference generator,
+controller) for one :class:`~pam_control.experiments.scenarios.RunSpec`, attaches the Fig. 9
+load mid-run through the fake rig's ``load_mass`` parameter, and records the controller's
+state stream into the same :class:`~pam_control.sim.closed_loop.SimResult` that the offline
+simulation returns, so that both are evaluated by the same code and their RMSE ratio is what
+the graph's real timing costs.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+
+import numpy as np
+
+from pam_control.bringup import Graph, RunConfig, _call_trigger
+from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA
+from pam_control.experiments import offline
+from pam_control.experiments.scenarios import RunSpec
+from pam_control.sim.closed_loop import LoadStep, SimResult, detect_divergence
+
+#: Layout and executor used by :func:`run_spec` (set by the CLI's ``--layout``).
+LAYOUT = "composed"
+EXECUTOR = "events"
+
+
+def run_config(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) -> RunConfig:
+    """Return bringup's configuration for one run.
+
+    The mixed sine is the paper's fixed 20 sin 2πft + 12.8 sin πft (the generator's
+    ``amplitude`` is its first component, 20°); the sine uses the run's amplitude.
+    """
+    kind = spec.scenario.kind
+    return RunConfig(
+        layout=layout, duration=spec.duration, mode=spec.controller, trajectory=kind,
+        frequency=spec.scenario.frequency,
+        amplitude_deg=spec.amplitude if kind == "sine" else 20.0,
+        preset=spec.rig_preset, namespace="/pam_experiment", executor=executor,
+        out="", plot=False, quiet=True,
+        set_params={"fake_hardware": {"seed": int(spec.seed)}})
+
+
+def run_spec(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) -> SimResult:
+    """Run ``spec`` through the graph in real time and return the recorded run.
+
+    Raises
+    ------
+    RuntimeError
+        If the graph does not come up or records nothing.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from pam_control.nodes.common import make_executor
+
+    cfg = run_config(spec, layout, executor)
+    context = Context()
+    rclpy.init(context=context, args=["experiments"])
+    ros_executor = make_executor(executor, context)
+    graph: Graph | None = None
+    load_step = None
+    wall0 = time.perf_counter()
+    try:
+        graph = Graph(cfg, context, ros_executor)
+        graph.start()
+        t_load = spec.scenario.load_step_time
+        if t_load is not None:
+            graph.spin_for(t_load)
+            mass = offline.load_step_mass(spec)
+            graph.nodes["fake_hardware"].set_parameters([Parameter("load_mass", value=mass)])
+            load_step = LoadStep(time=float(t_load), mass_kg=mass)
+            graph.spin_for(spec.duration - t_load)
+        else:
+            graph.spin_for(spec.duration)
+        rows = np.asarray(graph.recorder.rows, dtype=float)
+        truth = list(graph.recorder.true_theta)
+        valve = graph.nodes["valve_driver"]
+        latencies_ms = np.asarray(valve.latency_samples_ns(), dtype=float) * 1e-6
+        end_stop_deg = graph.nodes["fake_hardware"].rig.model.params.theta_limit * DEG_PER_RAD
+        _call_trigger(graph.node, ros_executor, "reference_generator/stop", timeout=1.0)
+    finally:
+        if graph is not None:
+            graph.close()
+        ros_executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    if rows.ndim != 2 or rows.shape[0] < 2:
+        raise RuntimeError(f"{spec.key}: the graph recorded no controller state")
+    return _to_result(spec, rows, truth, latencies_ms, end_stop_deg, load_step,
+                      time.perf_counter() - wall0, layout)
+
+
+def _to_result(spec: RunSpec, rows: np.ndarray, truth: list[tuple[float, float]],
+               latencies_ms: np.ndarray, end_stop_deg: float, load_step: LoadStep | None,
+               wall: float, layout: str) -> SimResult:
+    """Convert recorded ``afsmc_controller/state`` rows (SI) to a :class:`SimResult` (deg, kPa)."""
+    t_abs = rows[:, 0]
+    t = t_abs - t_abs[0]
+    theta = _true_angle_at(t_abs, truth)
+    u = rows[:, 6] * KPA_PER_PA
+    diverged, reason, div_time = detect_divergence(u, theta, spec.dt, -200.0, 200.0,
+                                                   end_stop_deg)
+    lat = {"p50": float(np.median(latencies_ms)) if latencies_ms.size else float("nan"),
+           "p99": float(np.percentile(latencies_ms, 99)) if latencies_ms.size else float("nan")}
+    return SimResult(
+        t=t, y_ref=rows[:, 1] * DEG_PER_RAD, y=rows[:, 2] * DEG_PER_RAD, u=u,
+        p_hat=rows[:, 5] * DEG_PER_RAD, e=rows[:, 3] * DEG_PER_RAD, s=rows[:, 4] * DEG_PER_RAD,
+        theta=theta, dt=spec.dt, latency=lat["p50"] * 1e-3, duration=spec.duration,
+        diverged=diverged, divergence_reason=reason, divergence_time=div_time,
+        load_step=load_step, wall_time=wall,
+        extra={"mode": "graph", "layout": layout, "sample_to_valve_ms": lat,
+               "samples": int(rows.shape[0])})
+
+
+def _true_angle_at(t_abs: np.ndarray, truth: list[tuple[float, float]]) -> np.ndarray:
+    """Return the fake rig's true angle [deg] at each sample stamp (nearest earlier report)."""
+    if not truth:
+        return np.full(t_abs.shape, np.nan)
+    stamps = [s for s, _ in truth]
+    values = [v for _, v in truth]
+    idx = [max(0, bisect.bisect_right(stamps, t) - 1) for t in t_abs]
+    return np.asarray([values[i] for i in idx], dtype=float) * DEG_PER_RAD

@@ -209,20 +209,34 @@ def _ros_args(cfg: RunConfig, name: str) -> list[str]:
     return args
 
 
-def _call_trigger(node: Any, executor: Any, service: str, timeout: float = 5.0) -> bool:
+def call_trigger(node: Any, executor: Any, service: str, timeout: float = 10.0,
+                 attempt: float = 1.0) -> bool:
+    """Call a ``std_srvs/Trigger`` service; True if it answered with success.
+
+    A response can be lost when the call is made right after discovery (the server has not
+    yet matched the client's response reader: "failed to send response"), so the request is
+    repeated every ``attempt`` seconds until ``timeout``; the services called here (start,
+    stop, reset) are idempotent.
+    """
     from std_srvs.srv import Trigger
 
     client = node.create_client(Trigger, service)
     deadline = time.monotonic() + timeout
-    while not client.service_is_ready() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    if not client.service_is_ready():
+    try:
+        while not client.service_is_ready() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        while client.service_is_ready() and time.monotonic() < deadline:
+            future = client.call_async(Trigger.Request())
+            retry_at = min(deadline, time.monotonic() + attempt)
+            while not future.done() and time.monotonic() < retry_at:
+                executor.spin_once(timeout_sec=0.05)
+            if future.done():
+                result = future.result()
+                return bool(result is not None and result.success)
+            future.cancel()
         return False
-    future = client.call_async(Trigger.Request())
-    while not future.done() and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-    node.destroy_client(client)
-    return bool(future.done() and future.result() and future.result().success)
+    finally:
+        node.destroy_client(client)
 
 
 def _wait_for_graph(node: Any, executor: Any, timeout: float) -> bool:
@@ -295,7 +309,7 @@ class Graph:
             raise RuntimeError("the controller and reference generator did not connect within "
                                f"{timeout:.0f} s" + (f" (exited: {dead})" if dead else ""))
         self.recorder = Recorder(self.node, self.cfg.quiet)
-        if not _call_trigger(self.node, self.executor, "reference_generator/start"):
+        if not call_trigger(self.node, self.executor, "reference_generator/start"):
             raise RuntimeError("reference_generator/start failed")
         self.recorder.started = time.monotonic()
 
@@ -348,7 +362,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
                   f"{cfg.duration:.0f} s, namespace {cfg.namespace}", flush=True)
         graph.spin_for(cfg.duration)
         summary = summarize(cfg, graph.recorder, graph.nodes)
-        _call_trigger(graph.node, executor, "reference_generator/stop", timeout=1.0)
+        call_trigger(graph.node, executor, "reference_generator/stop", timeout=1.0)
     finally:
         if graph is not None:
             graph.close()

@@ -10,12 +10,11 @@ the graph's real timing costs.
 
 from __future__ import annotations
 
-import bisect
 import time
 
 import numpy as np
 
-from pam_control.bringup import Graph, RunConfig, _call_trigger
+from pam_control.bringup import Graph, RunConfig, call_trigger
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA
 from pam_control.experiments import offline
 from pam_control.experiments.scenarios import RunSpec
@@ -80,7 +79,7 @@ def run_spec(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) -> S
         valve = graph.nodes["valve_driver"]
         latencies_ms = np.asarray(valve.latency_samples_ns(), dtype=float) * 1e-6
         end_stop_deg = graph.nodes["fake_hardware"].rig.model.params.theta_limit * DEG_PER_RAD
-        _call_trigger(graph.node, ros_executor, "reference_generator/stop", timeout=1.0)
+        call_trigger(graph.node, ros_executor, "reference_generator/stop", timeout=1.0)
     finally:
         if graph is not None:
             graph.close()
@@ -115,10 +114,8 @@ def _to_result(spec: RunSpec, rows: np.ndarray, truth: list[tuple[float, float]]
 
 
 def _true_angle_at(t_abs: np.ndarray, truth: list[tuple[float, float]]) -> np.ndarray:
-    """Return the fake rig's true angle [deg] at each sample stamp (nearest earlier report)."""
-    if not truth:
+    """Return the fake rig's true angle [deg] at each sample stamp (linear interpolation)."""
+    if len(truth) < 2:
         return np.full(t_abs.shape, np.nan)
-    stamps = [s for s, _ in truth]
-    values = [v for _, v in truth]
-    idx = [max(0, bisect.bisect_right(stamps, t) - 1) for t in t_abs]
-    return np.asarray([values[i] for i in idx], dtype=float) * DEG_PER_RAD
+    stamps, values = np.asarray(truth, dtype=float).T
+    return np.interp(t_abs, stamps, values) * DEG_PER_RAD

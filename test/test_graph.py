@@ -1,0 +1,188 @@
+"""Graph tests: the whole joint graph on the fake rig, in both layouts, bag-free at topic level.
+
+Each test runs a few seconds of real time. Tracking bounds are derived from the offline
+simulation of the same scenario (same rig preset, controller and trajectory, with the latency
+the graph measured), so they follow the physics instead of being hand-picked constants.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from pam_test_utils import REPO, spin_until
+
+from pam_control.bringup import Graph, RunConfig
+from pam_control.core import metrics
+from pam_control.core.trajectories import make_trajectory
+from pam_control.core.units import DEG_PER_RAD, P0_PA
+from pam_control.experiments.offline import build_controller
+from pam_control.rig.physics import RigModel
+from pam_control.rig.presets import load_preset
+from pam_control.sim.closed_loop import simulate
+
+DURATION = 6.0
+T_SETTLE = 2.0  # the sine starts at rest on the reference: 2 s covers the start transient
+
+
+@pytest.fixture
+def graph_env(ros_context: Any) -> Iterator[Any]:
+    """Build graphs on one context and executor; every graph is closed at teardown."""
+    from pam_control.nodes.common import make_executor
+
+    executor = make_executor("events", ros_context)
+    graphs: list[Graph] = []
+
+    def make(**kw: Any) -> Graph:
+        cfg = RunConfig(out="", plot=False, quiet=True, **kw)
+        graph = Graph(cfg, ros_context, executor)
+        graphs.append(graph)
+        return graph
+
+    make.executor = executor  # type: ignore[attr-defined]
+    yield make
+    for graph in graphs:
+        graph.close()
+    executor.shutdown()
+
+
+def _tracking(graph: Graph) -> tuple[dict[str, float], np.ndarray]:
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    t = rows[:, 0] - rows[0, 0]
+    summary = metrics.tracking_summary(t, rows[:, 3] * DEG_PER_RAD, rows[:, 6] / 1e3, 0.005,
+                                       t_settle=T_SETTLE)
+    return summary, rows
+
+
+def _offline_rmse(mode: str, latency_s: float, duration: float) -> float:
+    """RMSE [deg] of the same scenario simulated offline at the graph's measured latency."""
+    traj = make_trajectory("sine", amplitude=20.0, frequency=0.5)
+    result = simulate(build_controller(mode), RigModel(load_preset("paper"), seed=0), traj,
+                      duration, latency=latency_s)
+    assert not result.diverged, result.divergence_reason
+    return metrics.tracking_summary(result.t, result.e, result.u, 0.005,
+                                    t_settle=T_SETTLE)["rmse"]
+
+
+@pytest.mark.parametrize(("layout", "mode"), [("composed", "afsmc"), ("processes", "smc")])
+def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: str,
+                                                      mode: str) -> None:
+    """Both layouts track; the RMSE stays within 2x (+0.2 deg) of the offline simulation.
+
+    The processes layout runs the SMC: its ~0.9 ms median sample->valve latency is beyond the
+    faithful AFSMC's stability margin on the Table 1 plant (about 0.75 ms, msg_docs/bringup.md).
+    """
+    graph = graph_env(layout=layout, mode=mode, trajectory="sine", frequency=0.5,
+                      amplitude_deg=20.0, namespace=f"/pam_{layout}")
+    graph.start()
+    graph.spin_for(DURATION)
+    summary, rows = _tracking(graph)
+    assert rows.shape[0] >= 0.9 * DURATION / 0.005, "the loop did not run at ~200 Hz"
+    assert np.all(np.isfinite(rows[:, :8]))
+    latency_ms = graph.nodes["valve_driver"].latency_samples_ns() * 1e-6
+    median_latency = float(np.median(latency_ms)) * 1e-3
+    bound = 2.0 * _offline_rmse(mode, median_latency, DURATION) + 0.2
+    assert summary["rmse"] <= bound, (summary, bound)
+    assert graph.nodes["valve_driver"].accepted >= rows.shape[0] - 5
+
+
+def _set_parameter(node: Any, executor: Any, target: str, name: str, value: Any) -> Any:
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = node.create_client(SetParameters, f"{target}/set_parameters")
+    assert spin_until(executor, client.service_is_ready, 10.0)
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    assert spin_until(executor, future.done, 10.0)
+    return future.result().results[0]
+
+
+def _get_parameter(node: Any, executor: Any, target: str, name: str) -> Any:
+    from rcl_interfaces.srv import GetParameters
+
+    client = node.create_client(GetParameters, f"{target}/get_parameters")
+    assert spin_until(executor, client.service_is_ready, 10.0)
+    future = client.call_async(GetParameters.Request(names=[name]))
+    assert spin_until(executor, future.done, 10.0)
+    return future.result().values[0].double_value
+
+
+def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: Any) -> None:
+    """Across processes: α = 1.2 is refused with a reason; a SIGKILLed controller -> P0/P0."""
+    graph = graph_env(layout="processes", mode="smc", trajectory="sine", frequency=0.5,
+                      amplitude_deg=20.0, namespace="/pam_kill")
+    executor = graph_env.executor
+    graph.start()
+    graph.spin_for(1.5)
+    result = _set_parameter(graph.node, executor, "afsmc_controller", "afsmc.alpha", 1.2)
+    assert not result.successful and "alpha" in result.reason
+    assert _get_parameter(graph.node, executor, "afsmc_controller", "afsmc.alpha") == 0.1
+
+    valve = graph.nodes["valve_driver"]
+    rig = graph.nodes["fake_hardware"].rig
+    assert abs(rig.true_state()["p1_target"] - P0_PA) > 1e3, "the controller is not commanding"
+    timeout = valve.get_parameter("command_timeout").value
+    trips_before = valve.watchdog_trips
+    graph.children["afsmc_controller"].send_signal(signal.SIGKILL)
+    graph.children["afsmc_controller"].wait(timeout=10)
+    last_command = time.monotonic()
+    accepted = valve.accepted
+    tripped_at = None
+    deadline = time.monotonic() + 2.0
+    while time.monotonic() < deadline and tripped_at is None:
+        executor.spin_once(timeout_sec=0.001)
+        if valve.accepted != accepted:  # commands still in flight before the kill
+            accepted, last_command = valve.accepted, time.monotonic()
+        if valve.watchdog_trips > trips_before:
+            tripped_at = time.monotonic()
+    assert tripped_at is not None, "the valve watchdog never tripped"
+    # the watchdog fires command_timeout after the last command; allow 3 periods of scheduling
+    assert tripped_at - last_command <= timeout + 0.015
+    state = rig.true_state()
+    assert state["p1_target"] == pytest.approx(P0_PA) and state["p2_target"] == pytest.approx(P0_PA)
+
+
+def test_two_joints_in_two_namespaces_do_not_hear_each_other(graph_env: Any) -> None:
+    left = graph_env(namespace="/left_knee", mode="smc", trajectory="sine", frequency=0.5,
+                     amplitude_deg=10.0)
+    right = graph_env(namespace="/right_knee", mode="smc", trajectory="sine", frequency=0.5,
+                      amplitude_deg=25.0)
+    left.start()
+    right.start()
+    left.spin_for(3.0)
+    node = left.node
+    for ns in ("/left_knee", "/right_knee"):
+        assert node.count_publishers(f"{ns}/pressure_command") == 1
+        assert node.count_publishers(f"{ns}/joint_states") == 1
+    for graph, amplitude in ((left, 10.0), (right, 25.0)):
+        rows = np.asarray(graph.recorder.rows, dtype=float)
+        assert np.max(np.abs(rows[:, 1])) * DEG_PER_RAD == pytest.approx(amplitude, rel=0.05)
+        theta = np.array([th for _, th in graph.recorder.true_theta[-200:]]) * DEG_PER_RAD
+        assert np.max(np.abs(theta)) == pytest.approx(amplitude, abs=1.5)
+    assert left.cfg.channel() != right.cfg.channel()
+
+
+def test_experiments_graph_mode_reports_the_timing_cost(tmp_path: Any) -> None:
+    """``experiments --mode graph``: the same scenario offline and through the graph."""
+    out = tmp_path / "results.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "pam_control.experiments.cli", "--mode", "graph",
+         "--scenarios", "sine-0.5", "--controllers", "smc", "--duration", "7",
+         "--json", str(out)], cwd=REPO, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    assert doc["mode"] == "graph"
+    (run,) = doc["graph"]
+    assert run["key"] == "paper/sine-0.5/smc" and not run["diverged_graph"]
+    assert run["ratio"] == pytest.approx(run["rmse_graph_deg"] / run["rmse_offline_deg"])
+    # the graph's timing costs something, but the SMC keeps tracking like the simulation
+    assert 0.5 < run["ratio"] < 3.0
+    assert run["run"]["rmse_true_deg"] < 2.0 * run["rmse_graph_deg"] + 0.2

@@ -62,5 +62,39 @@ for exe in $executables; do
     echo "FAILED: lib/pam_control/$exe --help (exit $?)"; printf '%s\n' "$out" | tail -n 15; fail=1
   fi
 done
+# Each node starts from the built workspace (its installed config and the ament index), runs
+# for a few seconds and exits cleanly on SIGINT; bringup and experiments run a short job.
+for exe in valve_driver angle_sensor reference_generator afsmc_controller fake_hardware; do
+  path="$ws/install/pam_control/lib/pam_control/$exe"
+  [ -x "$path" ] || continue
+  log="$ws/$exe.log"
+  setsid "$path" --ros-args -r __ns:=/colcon_check >"$log" 2>&1 &
+  pid=$!
+  sleep 3
+  if ! kill -0 "$pid" 2>/dev/null; then
+    wait "$pid"; echo "FAILED: $exe exited early (code $?)"; tail -n 15 "$log"; fail=1; continue
+  fi
+  kill -INT "$pid"
+  code=0
+  for _ in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+  if kill -0 "$pid" 2>/dev/null; then
+    kill -KILL -- "-$pid" 2>/dev/null; echo "FAILED: $exe did not stop on SIGINT"; fail=1; continue
+  fi
+  wait "$pid" || code=$?
+  if [ "$code" = 0 ]; then echo "ok: $exe started, ran 3 s and exited cleanly on SIGINT"
+  else echo "FAILED: $exe exit code $code after SIGINT"; tail -n 15 "$log"; fail=1; fi
+done
+if out=$(timeout 120 "$ws/install/pam_control/lib/pam_control/bringup" --duration 3 --out "$ws/out" \
+    --quiet 2>&1) && printf '%s' "$out" | grep -q "^summary" && [ -f "$ws/out/plot.png" ]; then
+  echo "ok: bringup ran the graph from the installed workspace ($(printf '%s' "$out" | grep RMSE | xargs))"
+else
+  echo "FAILED: bringup from the installed workspace"; printf '%s\n' "$out" | tail -n 20; fail=1
+fi
+if out=$(timeout 120 "$ws/install/pam_control/lib/pam_control/experiments" --quick \
+    --scenarios sine-0.5 --controllers smc 2>&1); then
+  echo "ok: experiments --quick from the installed workspace"
+else
+  echo "FAILED: experiments from the installed workspace"; printf '%s\n' "$out" | tail -n 20; fail=1
+fi
 [ "$fail" = 0 ] && echo "colcon check: passed ($distro)" || echo "colcon check: FAILED ($distro)"
 exit "$fail"

@@ -464,8 +464,10 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"{summary['frequency_hz']} Hz, preset {summary['preset']}):",
         f"  samples {summary['samples']} over {summary['duration_s']:.1f} s, settled after "
         f"{summary['settle_s']:.1f} s",
-        f"  RMSE {summary['rmse_deg']:.3f} deg, max |e| {summary['max_error_deg']:.3f} deg "
-        "(after settling)",
+        (f"  RMSE {summary['rmse_deg']:.3f} deg, max |e| {summary['max_error_deg']:.3f} deg "
+         "(after settling)") if math.isfinite(summary["rmse_deg"]) else
+        (f"  RMSE n/a: the run ({summary['duration_s']:.1f} s) is not longer than the settling "
+         f"time ({summary['settle_s']:.1f} s)"),
         f"  chattering of dP {summary['chattering_kpa_per_s']:.1f} kPa/s, saturated "
         f"{100 * summary['saturation_share']:.1f} % of samples",
         f"  sample->valve latency p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, "

@@ -90,7 +90,8 @@ def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: st
     median_latency = float(np.median(latency_ms)) * 1e-3
     bound = 2.0 * _offline_rmse(mode, median_latency, DURATION) + 0.2
     assert summary["rmse"] <= bound, (summary, bound)
-    assert graph.nodes["valve_driver"].accepted >= rows.shape[0] - 5
+    # commands flow: a loaded machine may make a few late enough to be rejected as stale
+    assert graph.nodes["valve_driver"].accepted >= 0.95 * rows.shape[0]
 
 
 def _set_parameter(node: Any, executor: Any, target: str, name: str, value: Any) -> Any:

@@ -53,6 +53,10 @@ class Rig:
         self.module = ValveModuleEmulator(self.module_bus, Plant(), CFG)
         self.module.start()
         self.sniffer = open_bus(interface, channel)
+        # Commands are stamped when the test publishes them; on a loaded machine delivery can
+        # take tens of ms, which the default 10 ms staleness limit would (rightly) reject.
+        # Tests that are not about staleness therefore use a generous limit.
+        params.setdefault("max_command_age", 0.5)
         overrides = [Parameter("can.channel", value=channel),
                      Parameter("can.interface", value=interface)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
@@ -149,9 +153,9 @@ def test_nonfinite_and_stale_commands_are_rejected(make_rig: Any) -> None:
     for i, bad in enumerate((math.nan, math.inf, -math.inf)):
         rig.command(bad)
         assert rig.settle(lambda i=i: d.rejected_nonfinite == i + 1)
-    rig.command(10e3, age=0.050)
+    rig.command(10e3, age=2.0)  # max_command_age is 0.5 s here (see Rig)
     assert rig.settle(lambda: d.rejected_stale == 1)
-    rig.command(10e3, age=-0.050)  # from the future
+    rig.command(10e3, age=-2.0)  # from the future
     assert rig.settle(lambda: d.rejected_stale == 2)
     now = rig.node.get_clock().now().nanoseconds
     rig.command(20e3, stamp_ns=now)

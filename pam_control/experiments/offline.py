@@ -53,13 +53,15 @@ def build_controller(name: str, **overrides: Any) -> Any:
     ----------
     name : str
         ``afsmc`` (:func:`~pam_control.core.controllers.make_afsmc`) or ``smc``
-        (:func:`~pam_control.core.controllers.make_smc`).
+        (:func:`~pam_control.core.controllers.make_smc`); or the tuned variants
+        ``afsmc_dc`` / ``smc_dc`` (:mod:`pam_control.core.delay_comp`, labelled "tuned:
+        delay-compensated", not the paper's controllers).
     **overrides
         Keyword parameters passed to the factory (none for the paper's rows).
 
     Returns
     -------
-    SlidingModeController
+    SlidingModeController or DelayCompensatedSMC
         A fresh controller.
 
     Raises
@@ -68,10 +70,16 @@ def build_controller(name: str, **overrides: Any) -> Any:
         Unknown controller name.
     """
     from pam_control.core.controllers import make_afsmc, make_smc
+    from pam_control.core.delay_comp import make_afsmc_dc, make_smc_dc
 
-    factories = {"afsmc": make_afsmc, "smc": make_smc}
+    factories = {
+        "afsmc": make_afsmc,
+        "smc": make_smc,
+        "afsmc_dc": make_afsmc_dc,  # tuned: delay-compensated (not the paper's)
+        "smc_dc": make_smc_dc,  # tuned: delay-compensated (not the paper's)
+    }
     if name not in factories:
-        raise ValueError(f"controller: unknown {name!r} (allowed: afsmc, smc)")
+        raise ValueError(f"controller: unknown {name!r} (allowed: {', '.join(factories)})")
     return factories[name](**overrides)
 
 

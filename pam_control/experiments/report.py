@@ -22,7 +22,7 @@ from pam_control.core.metrics import (
     T_SETTLE_MIN,
 )
 from pam_control.experiments.offline import RunOutcome, finite_or_none
-from pam_control.experiments.scenarios import PAPER_FIG9
+from pam_control.experiments.scenarios import PAPER_FIG9, TUNED_CONTROLLERS
 from pam_control.sim.closed_loop import END_STOP_MARGIN_DEG, SATURATION_WINDOW_S
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "format_load_step",
     "format_report",
     "format_table",
+    "format_tuned_rows",
     "results_json",
     "validate_results",
     "write_csv",
@@ -159,7 +160,59 @@ def format_table(outcomes: Sequence[RunOutcome], table: str, preset: str) -> str
             f"| {_fmt(pa, 2)} | {_fmt(pb, 2)} | {_winner(a, b)} | {paper_win} "
             f"| {_cell(a, 'max_abs', False)} / {_cell(b, 'max_abs', False)} | {pmax_txt} |"
         )
+    tuned = format_tuned_rows(outcomes, table, preset)
+    if tuned:
+        lines += ["", tuned]
     return "\n".join(lines)
+
+
+def format_tuned_rows(outcomes: Sequence[RunOutcome], table: str, preset: str) -> str:
+    """Markdown rows of the tuned variants (:data:`TUNED_CONTROLLERS`), apart from the paper's.
+
+    Parameters
+    ----------
+    outcomes : sequence of RunOutcome
+        Evaluated runs; only tuned controllers of ``preset`` and ``table`` are used.
+    table : str
+        ``"3"`` or ``"4"``.
+    preset : str
+        Base rig preset.
+
+    Returns
+    -------
+    str
+        The rows with a title line, or an empty string without tuned runs.
+    """
+    rows = [
+        o for o in outcomes
+        if o.spec.preset == preset and o.spec.scenario.table == table
+        and o.spec.controller in TUNED_CONTROLLERS
+    ]
+    if not rows:
+        return ""
+    lines = [
+        f"Table {table}, tuned variants (NOT the paper's controllers; sim only, preset "
+        f"`{preset}`, no paper value to compare):",
+        "",
+        "| f [Hz] | load | controller | RMSE sim | max err sim | chattering [kPa/s] "
+        "| saturation |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for o in rows:
+        s = o.spec.scenario
+        lines.append(
+            f"| {s.frequency:g} | {'5 kg' if s.load else 'none'} "
+            f"| {o.spec.controller} ({TUNED_CONTROLLERS[o.spec.controller]}) | {_cell(o)} "
+            f"| {_cell(o, 'max_abs', False)} | {_fmt(o.metrics.get('chattering'), 0)} "
+            f"| {_fmt(o.metrics.get('saturation'), 3)} |"
+        )
+    return "\n".join(lines)
+
+
+def _controller_label(name: str) -> str:
+    if name in TUNED_CONTROLLERS:
+        return f"{name} ({TUNED_CONTROLLERS[name]})"
+    return name.upper()
 
 
 def format_load_step(outcomes: Sequence[RunOutcome], preset: str) -> str:
@@ -193,7 +246,8 @@ def format_load_step(outcomes: Sequence[RunOutcome], preset: str) -> str:
         d = o.load_step or {}
         rec = d.get("recovery_time")
         lines.append(
-            f"| {o.spec.controller.upper()} | {_fmt(d.get('pre_rmse'))} | {_fmt(d.get('band'))} "
+            f"| {_controller_label(o.spec.controller)} | {_fmt(d.get('pre_rmse'))} "
+            f"| {_fmt(d.get('band'))} "
             f"| {_fmt(d.get('peak_error'))} | {'yes' if d.get('recovered') else 'NO'} "
             f"| {_fmt(rec, 2) if rec is not None else 'not recovered'} "
             f"| {_fmt(d.get('residual_rmse'))} | {_fmt(d.get('residual_mean'))} "
@@ -481,7 +535,7 @@ def validate_results(doc: Any) -> None:
         raise ValueError(f"$.mode: {doc['mode']!r} is not offline|graph")
     for i, run in enumerate(doc["runs"]):
         _check_fields(run, _RUN_FIELDS, f"runs[{i}]")
-        if run["controller"] not in ("afsmc", "smc"):
+        if run["controller"] not in ("afsmc", "smc", *TUNED_CONTROLLERS):
             raise ValueError(f"runs[{i}].controller: {run['controller']!r}")
         if run["load_step"] is not None:
             _check_fields(run["load_step"], _LOAD_FIELDS, f"runs[{i}].load_step")

@@ -45,6 +45,7 @@ __all__ = [
     "PRESETS",
     "SINE_AMPLITUDE_DEG",
     "SINE_FREQUENCIES_HZ",
+    "TUNED_CONTROLLERS",
     "RunSpec",
     "Scenario",
     "make_runs",
@@ -68,6 +69,12 @@ LATENCY_S = 0.0005
 """Sample-to-valve latency of the offline loop [s] (what the composed graph achieves)."""
 CONTROLLERS: tuple[str, ...] = ("afsmc", "smc")
 """Controllers compared in the paper (Table 2 gains)."""
+TUNED_CONTROLLERS: dict[str, str] = {
+    "afsmc_dc": "tuned: delay-compensated AFSMC (Smith predictor, not the paper's)",
+    "smc_dc": "tuned: delay-compensated SMC (Smith predictor, not the paper's)",
+}
+"""Tuned variants (:mod:`pam_control.core.delay_comp`), name -> label; opt-in with
+``--controllers``, reported in separate labelled rows, never in the paper's columns."""
 PRESETS: tuple[str, ...] = ("paper", "realistic")
 """Base rig presets; ``<preset>_load`` is the same rig with the 5 kg load."""
 
@@ -238,7 +245,8 @@ class RunSpec:
     scenario : Scenario
         Reference and load condition.
     controller : str
-        ``afsmc`` or ``smc`` (Table 2 gains).
+        ``afsmc`` or ``smc`` (Table 2 gains), or a tuned variant of
+        :data:`TUNED_CONTROLLERS`.
     preset : str
         Base rig preset (``paper``, ``realistic``); see :meth:`rig_preset`.
     amplitude : float
@@ -318,9 +326,10 @@ def make_runs(
     ValueError
         Unknown controller, non-positive duration/dt/amplitude, or a negative latency.
     """
+    allowed = (*CONTROLLERS, *TUNED_CONTROLLERS)
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"controllers: unknown {c!r} (allowed: {', '.join(CONTROLLERS)})")
+        if c not in allowed:
+            raise ValueError(f"controllers: unknown {c!r} (allowed: {', '.join(allowed)})")
     if not duration > 0.0:
         raise ValueError(f"duration: must be > 0 s (got {duration!r})")
     if not dt > 0.0:

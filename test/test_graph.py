@@ -187,3 +187,12 @@ def test_experiments_graph_mode_reports_the_timing_cost(tmp_path: Any) -> None:
     # the graph's timing costs something, but the SMC keeps tracking like the simulation
     assert 0.5 < run["ratio"] < 3.0
     assert run["run"]["rmse_true_deg"] < 2.0 * run["rmse_graph_deg"] + 0.2
+
+
+def test_real_can_parameters_start_no_fake_rig(graph_env: Any) -> None:
+    """With socketcan parameters the drivers talk to the bus only; no simulated plant."""
+    graph = graph_env(can_interface="socketcan", can_channel="pamtest0",
+                      namespace="/pam_real")
+    assert "fake_hardware" not in graph.nodes and not graph.cfg.fake_rig
+    with pytest.raises(RuntimeError, match="valve_driver: configure failed"):
+        graph.start()  # no such interface on this machine: the driver refuses to configure

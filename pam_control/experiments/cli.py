@@ -80,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write machine-readable results (msg_docs/experiments.md); - = stdout")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write PNG figures (Figs. 5-9 style), per-run CSV and tables.md here")
+    p.add_argument("--layout", choices=("composed", "processes"), default="composed",
+                   help="graph mode: bringup layout (default composed)")
     p.add_argument("--quick", action="store_true",
                    help=f"short runs ({QUICK_DURATION_S:g} s) for a smoke test")
     return p
@@ -183,12 +185,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "latency_s": args.latency,
         "amplitude_deg": args.amplitude,
         "quick": bool(args.quick),
+        "layout": args.layout if args.mode == "graph" else None,
     }
 
     graph_outcomes = None
     if args.mode == "graph":
         try:
-            importlib.import_module(GRAPH_MODULE)
+            importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
         except ModuleNotFoundError as exc:
             if exc.name != GRAPH_MODULE:
                 raise

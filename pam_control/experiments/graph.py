@@ -20,12 +20,12 @@ from pam_control.experiments import offline
 from pam_control.experiments.scenarios import RunSpec
 from pam_control.sim.closed_loop import LoadStep, SimResult, detect_divergence
 
-#: Layout and executor used by :func:`run_spec` (set by the CLI's ``--layout``).
+#: Layout and executor :func:`run_spec` uses when none is given (the CLI's ``--layout``).
 LAYOUT = "composed"
 EXECUTOR = "events"
 
 
-def run_config(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) -> RunConfig:
+def run_config(spec: RunSpec, layout: str, executor: str) -> RunConfig:
     """Return bringup's configuration for one run.
 
     The mixed sine is the paper's fixed 20 sin 2πft + 12.8 sin πft (the generator's
@@ -41,8 +41,12 @@ def run_config(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) ->
         set_params={"fake_hardware": {"seed": int(spec.seed)}})
 
 
-def run_spec(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) -> SimResult:
+def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = None
+             ) -> SimResult:
     """Run ``spec`` through the graph in real time and return the recorded run.
+
+    ``layout``/``executor`` default to the module's :data:`LAYOUT` and :data:`EXECUTOR` at
+    call time.
 
     Raises
     ------
@@ -55,6 +59,8 @@ def run_spec(spec: RunSpec, layout: str = LAYOUT, executor: str = EXECUTOR) -> S
 
     from pam_control.nodes.common import make_executor
 
+    layout = LAYOUT if layout is None else layout
+    executor = EXECUTOR if executor is None else executor
     cfg = run_config(spec, layout, executor)
     context = Context()
     rclpy.init(context=context, args=["experiments"])

@@ -287,7 +287,8 @@ class Graph:
                 self.children[name] = subprocess.Popen(
                     [sys.executable, "-m", module, "--executor", cfg.executor,
                      *_ros_args(cfg, name)],
-                    start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                    start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                    preexec_fn=_die_with_parent)
             self.node = rclpy.create_node("bringup_recorder", namespace=cfg.namespace,
                                           context=context)
             executor.add_node(self.node)
@@ -371,6 +372,19 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     if summary and cfg.out:
         write_outputs(cfg, summary)
     return summary
+
+
+def _die_with_parent() -> None:
+    """In a child (Linux): SIGTERM when the parent dies, so no node outlives a killed bringup.
+
+    The children run in sessions of their own (a terminal's Ctrl-C reaches bringup only, which
+    stops them in order), so without this a SIGKILLed bringup would leave them running.
+    """
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
 def _stop_child(child: subprocess.Popen, grace: float = 5.0) -> None:

@@ -8,6 +8,7 @@ the graph measured), so they follow the physics instead of being hand-picked con
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -89,7 +90,12 @@ def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: st
     latency_ms = graph.nodes["valve_driver"].latency_samples_ns() * 1e-6
     median_latency = float(np.median(latency_ms)) * 1e-3
     bound = 2.0 * _offline_rmse(mode, median_latency, DURATION) + 0.2
-    assert summary["rmse"] <= bound, (summary, bound)
+    valve = graph.nodes["valve_driver"]
+    assert summary["rmse"] <= bound, (
+        f"RMSE {summary['rmse']:.3f} deg > bound {bound:.3f} deg; max |e| "
+        f"{summary['max_abs']:.2f} deg; watchdog trips {valve.watchdog_trips}, stale commands "
+        f"{valve.rejected_stale}, missed samples {metrics.missed_samples(rows[:, 0], 0.005)} "
+        "(a loaded machine stalls the loop: the valve then holds its safe state)")
     # commands flow: a loaded machine may make a few late enough to be rejected as stale
     assert graph.nodes["valve_driver"].accepted >= 0.95 * rows.shape[0]
 
@@ -196,3 +202,24 @@ def test_real_can_parameters_start_no_fake_rig(graph_env: Any) -> None:
     assert "fake_hardware" not in graph.nodes and not graph.cfg.fake_rig
     with pytest.raises(RuntimeError, match="valve_driver: configure failed"):
         graph.start()  # no such interface on this machine: the driver refuses to configure
+
+
+def _pids_in_namespace(ns: str) -> set[int]:
+    done = subprocess.run(["pgrep", "-f", f"__ns:={ns}( |$)"], capture_output=True, text=True)
+    return {int(p) for p in done.stdout.split()}
+
+
+def test_killed_bringup_leaves_no_orphan_nodes(processes: Any) -> None:
+    """SIGKILL of bringup (processes layout): its controller and generator die with it."""
+    from pam_test_utils import wait_until
+
+    ns = f"/orphan_{int(time.monotonic() * 1e3) % 100000}"
+    bringup = processes.start("pam_control.bringup", [
+        "--layout", "processes", "--duration", "60", "--namespace", ns, "--quiet", "--out", ""])
+    try:
+        assert wait_until(lambda: len(_pids_in_namespace(ns)) == 2, 30.0), bringup.output()
+        bringup.kill()  # no clean-up code of bringup runs
+        assert wait_until(lambda: not _pids_in_namespace(ns), 10.0), _pids_in_namespace(ns)
+    finally:
+        for pid in _pids_in_namespace(ns):
+            os.kill(pid, signal.SIGKILL)

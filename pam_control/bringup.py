@@ -215,8 +215,9 @@ def call_trigger(node: Any, executor: Any, service: str, timeout: float = 10.0,
 
     A response can be lost when the call is made right after discovery (the server has not
     yet matched the client's response reader: "failed to send response"), so the request is
-    repeated every ``attempt`` seconds until ``timeout``; the services called here (start,
-    stop, reset) are idempotent.
+    repeated every ``attempt`` seconds until ``timeout``. For the services called here that is
+    safe: a repeated ``reference_generator/start`` restarts the trajectory from t = 0, blended
+    from the current reference, and a repeated ``stop`` keeps holding.
     """
     from std_srvs.srv import Trigger
 
@@ -541,13 +542,26 @@ def parse_args(argv: Sequence[str] | None) -> RunConfig:
         params_files=a.params_file, set_params=set_params)
 
 
+def terminate_like_interrupt() -> None:
+    """Make SIGTERM raise KeyboardInterrupt, so ``finally`` blocks put the valves safe.
+
+    rclpy installs no signal handlers for a non-default context: without this, SIGTERM would
+    end the process on the spot, with the valves at their last command.
+    """
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``bringup``."""
     cfg = parse_args(argv)
+    terminate_like_interrupt()
     try:
         summary = run(cfg)
     except KeyboardInterrupt:
-        print("bringup: interrupted", file=sys.stderr)
+        print("bringup: interrupted; the valves were set to their safe state", file=sys.stderr)
         return 130
     except (RuntimeError, ValueError) as exc:
         print(f"bringup: {exc}", file=sys.stderr)

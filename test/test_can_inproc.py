@@ -85,3 +85,54 @@ def test_emulated_module_has_answered_when_send_returns() -> None:
         host.stop()
         module_bus.shutdown()
         master.shutdown()
+
+
+class BusyPlant:
+    def set_valve_setpoints(self, p1: float, p2: float, at: float | None = None) -> None:
+        pass
+
+    def measured_pressures(self, at: float | None = None) -> tuple[float, float]:
+        return (2e5, 2e5)
+
+    def sample_adc(self, at: float | None = None) -> int:
+        return 2048
+
+
+def test_two_hosts_on_one_channel_do_not_deadlock() -> None:
+    """Each module runs its own host; heartbeats and SYNC answers cross between them."""
+    import threading
+    import time
+
+    from pam_control.canbus.client import AdcClient
+    from pam_control.canbus.devices import ValveModuleEmulator
+
+    cfg = CanConfig(heartbeat_period_s=0.001, heartbeat_timeout_s=0.01, autostart=True)
+    ch = _channel()
+    buses = [open_bus("inproc", ch) for _ in range(3)]
+    valve = ValveModuleEmulator(buses[0], BusyPlant(), cfg)
+    adc = AdcModuleEmulator(buses[1], BusyPlant(), cfg)
+    valve.start()
+    adc.start()
+    stop = threading.Event()
+    client = AdcClient(cfg)
+
+    def syncer() -> None:
+        while not stop.is_set():
+            client.request_sample(buses[2], 0.002)
+
+    thread = threading.Thread(target=syncer, daemon=True)
+    thread.start()
+    try:
+        for _ in range(5):  # 5 x 0.2 s: both modules must keep sending
+            before = (valve.stats()["sent"], adc.stats()["sent"])
+            time.sleep(0.2)
+            after = (valve.stats()["sent"], adc.stats()["sent"])
+            assert after[0] > before[0] and after[1] > before[1], "a module stopped sending"
+    finally:
+        stop.set()
+        thread.join(2.0)
+        assert not thread.is_alive(), "the SYNC sender is blocked"
+        valve.stop()
+        adc.stop()
+        for bus in buses:
+            bus.shutdown()

@@ -464,7 +464,11 @@ class DeviceHost:
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread: threading.Thread | None = None
-        self._lock = threading.RLock()
+        # On 'inproc' every host of a channel shares the channel's dispatch lock (see
+        # InProcessBus.set_responder); elsewhere the host thread is the only dispatcher.
+        self._lock: threading.RLock = getattr(self.bus, "dispatch_lock", None) \
+            or threading.RLock()
+        self._accepting = False
 
     @classmethod
     def for_plant(cls, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> DeviceHost:
@@ -505,13 +509,16 @@ class DeviceHost:
         thread, self._thread = self._thread, None
         if thread is None:
             return
+        with self._lock:  # no inline dispatch is running or will start after this
+            self._accepting = False
         self._stop.set()
         thread.join(timeout)
         if thread.is_alive():
             raise RuntimeError("CAN device host thread did not stop")
-        now = time.monotonic()
-        for m in self.modules:
-            m._shutdown(now)
+        with self._lock:
+            now = time.monotonic()
+            for m in self.modules:
+                m._shutdown(now)
 
     def __enter__(self) -> DeviceHost:
         self.start()
@@ -561,7 +568,8 @@ class DeviceHost:
     def _dispatch_inline(self, msg: can.Message) -> None:
         """Responder of an ``inproc`` bus: runs in the sender's thread."""
         with self._lock:
-            self._dispatch(msg)
+            if self._accepting:
+                self._dispatch(msg)
 
     def _poll(self) -> float:
         """Run the modules' timers (heartbeats, RPDO timeout); return the next deadline."""
@@ -583,6 +591,8 @@ class DeviceHost:
                 for m in self.modules:
                     m._boot(now)
             if inline:
+                with self._lock:
+                    self._accepting = True
                 bus.set_responder(self._dispatch_inline)
             self._ready.set()
             while not self._stop.is_set():

@@ -28,6 +28,7 @@ __all__ = ["InProcessBus", "INTERFACE"]
 
 INTERFACE = "inproc"
 _channels: dict[Any, list[InProcessBus]] = {}
+_dispatch_locks: dict[Any, threading.RLock] = {}
 _channels_lock = threading.Lock()
 
 
@@ -56,9 +57,17 @@ class InProcessBus(can.BusABC):
         with _channels_lock:
             self._peers = _channels.setdefault(channel, [])
             self._peers.append(self)
+            self.dispatch_lock: threading.RLock = _dispatch_locks.setdefault(
+                channel, threading.RLock())
 
     def set_responder(self, responder: Callable[[can.Message], None] | None) -> None:
-        """Hand frames for this bus to ``responder`` in the sender's thread (None: queue)."""
+        """Hand frames for this bus to ``responder`` in the sender's thread (None: queue).
+
+        Responders must serialise on :attr:`dispatch_lock`, the one re-entrant lock of the
+        channel: a responder that answers sends into the other responders of the channel from
+        inside its own dispatch, so per-responder locks could be taken in opposite orders by two
+        threads and deadlock.
+        """
         self._responder = responder
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -101,4 +110,5 @@ class InProcessBus(can.BusABC):
                     self._peers.remove(self)
                 if not self._peers:
                     _channels.pop(self.channel_id, None)
+                    _dispatch_locks.pop(self.channel_id, None)
         super().shutdown()

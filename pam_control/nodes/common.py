@@ -363,8 +363,14 @@ def make_executor(kind: str = "events", context: Any = None) -> Any:
     if kind not in EXECUTORS:
         raise ValueError(f"executor must be one of {list(EXECUTORS)}, got {kind!r}")
     if kind == "events":
-        from rclpy.experimental import EventsExecutor
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # Humble: no EventsExecutor
+            import logging
 
+            logging.getLogger("pam_control").warning(
+                "rclpy has no EventsExecutor (ROS 2 Humble?): using the SingleThreadedExecutor")
+            return SingleThreadedExecutor(context=context)
         return EventsExecutor(context=context)
     return SingleThreadedExecutor(context=context)
 
@@ -373,7 +379,12 @@ def spin_while_ok(executor: Any, context: Any, until: Callable[[], bool] | None 
                   period: float = 0.05) -> None:
     """Spin until the context shuts down (Ctrl-C, SIGTERM) or ``until()`` becomes true."""
     while context.ok() and (until is None or not until()):
-        executor.spin_once(timeout_sec=period)
+        try:
+            executor.spin_once(timeout_sec=period)
+        except RuntimeError:
+            if context.ok():
+                raise
+            return  # the EventsExecutor can fail converting a callback while shutting down
 
 
 def pop_option(args: list[str], name: str, default: str) -> str:

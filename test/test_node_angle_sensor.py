@@ -44,6 +44,7 @@ class Bench:
         from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
 
         channel = f"as-{uuid.uuid4().hex[:8]}"
+        self.interface = interface
         self.module = None
         if pot is not None:
             self.module_bus = open_bus(interface, channel)
@@ -107,7 +108,10 @@ def test_calibrated_angle_with_the_sample_stamp(bench: Any) -> None:
     assert all(b.t_start <= s <= r for s, (r, _) in zip(stamps, b.samples, strict=True))
     gaps = sorted(t1 - t0 for t0, t1 in zip(stamps, stamps[1:], strict=False))
     assert gaps[len(gaps) // 2] == pytest.approx(5e6, abs=1e6)  # 200 Hz steady timer
-    assert b.sensor.samples >= 40 and sum(b.sensor.misses.values()) <= 2
+    # a healthy module: on 'inproc' it answers inline (no miss possible); on 'virtual' from
+    # its own thread, which a loaded machine can delay past the 2 ms timeout now and then
+    allowed = 0 if b.interface == "inproc" else b.sensor.samples // 10
+    assert b.sensor.samples >= 40 and sum(b.sensor.misses.values()) <= allowed
 
 
 def test_calibration_parameters_at_runtime(bench: Any) -> None:
@@ -117,8 +121,14 @@ def test_calibration_parameters_at_runtime(bench: Any) -> None:
     b = bench(pot, **{"calibration.direction": -1})
     assert spin_until(b.executor, lambda: len(b.samples) >= 3, 2.0)
     assert b.samples[-1][1].position[0] == pytest.approx(-100 * RAD_PER_COUNT)
+    # refused while active (closed loop): the old value is kept
+    res = b.sensor.set_parameters([Parameter("calibration.direction", value=1)])[0]
+    assert not res.successful and "inactive" in res.reason
+    assert b.sensor.get_parameter("calibration.direction").value == -1
+    b.sensor.trigger_deactivate()
     ok = b.sensor.set_parameters([Parameter("calibration.offset_counts", value=2148.0)])
     assert ok[0].successful
+    b.sensor.trigger_activate()
     pot.counts = 2158
     n = len(b.samples)
     assert spin_until(b.executor, lambda: len(b.samples) >= n + 3, 2.0)

@@ -174,7 +174,10 @@ def test_watchdog_puts_the_safe_state_within_timeout_plus_a_period(make_rig: Any
         n = rig.driver.accepted
         rig.command(30e3)
         assert rig.settle(lambda n=n: rig.driver.accepted == n + 1)
-    assert rig.settle(lambda: rig.driver.watchdog_trips == 1, timeout=1.0)
+    # on a loaded machine a late command may already have tripped the watchdog in the loop
+    # (rightly); what matters is the trip after the last command
+    trips = rig.driver.watchdog_trips
+    assert rig.settle(lambda: rig.driver.watchdog_trips == trips + 1, timeout=1.0)
     frames = rig.frames(timeout=0.0)
     last_cmd = max(t for t, p1, _ in frames if p1 == 230e3)
     safe = min(t for t, p1, p2 in frames if (p1, p2) == (200e3, 200e3) and t > last_cmd)
@@ -189,8 +192,18 @@ def test_watchdog_puts_the_safe_state_within_timeout_plus_a_period(make_rig: Any
     assert (190e3, 210e3) in [(p1, p2) for _, p1, p2 in rig.frames(0.05)]
 
 
+def test_vent_needs_the_module_fallback_to_agree(ros_context: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    from pam_control.nodes.valve_driver import ValveDriver
+
+    with pytest.raises(ValueError, match="can.valve_safe_pa"):
+        ValveDriver(context=ros_context, parameter_overrides=[
+            Parameter("safe_state", value="vent"), Parameter("p_min", value=10e3)])
+
+
 def test_deactivate_and_shutdown_vent(make_rig: Any) -> None:
-    rig = make_rig(safe_state="vent", p_min=10e3)
+    rig = make_rig(safe_state="vent", p_min=10e3, **{"can.valve_safe_pa": 10e3})
     rig.command(40e3)
     assert rig.settle(lambda: rig.driver.accepted == 1)
     rig.frames()

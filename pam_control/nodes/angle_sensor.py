@@ -83,6 +83,12 @@ PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
+#: Parameters that map counts to the angle: changing one under closed loop steps θ or flips
+#: the feedback's sign, so they change only while the sensor is inactive.
+_CALIBRATION = ("calibration.offset_counts", "calibration.rad_per_count",
+                "calibration.direction")
+
+
 def _cross_check(v: dict[str, Any]) -> str | None:
     if v["sample_timeout"] >= v["sample_period"]:
         return f"sample_timeout {v['sample_timeout']} must be < sample_period {v['sample_period']}"
@@ -108,7 +114,8 @@ class AngleSensor(LifecycleNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("angle_sensor", **kwargs)
-        self._params = ParameterTable(self, PARAMS, _cross_check, self._on_params)
+        self._active = False
+        self._params = ParameterTable(self, PARAMS, self._check_change, self._on_params)
         self._clock = self.get_clock()
         self._bus: can.BusABC | None = None
         self._active = False
@@ -131,6 +138,16 @@ class AngleSensor(LifecycleNode):
                                velocity=[0.0])
         if self._params["autostart"] and self.trigger_configure() == _SUCCESS:
             self.trigger_activate()
+
+    def _check_change(self, proposed: dict[str, Any]) -> str | None:
+        """Refuse calibration changes while active: a step in θ, or a sign flip of the feedback."""
+        if self._active:
+            changed = [k for k in _CALIBRATION if proposed[k] != self._params.values[k]]
+            if changed:
+                return (f"{', '.join(changed)} can only change while the sensor is inactive "
+                        "(deactivate it first): under closed loop it would step the angle or "
+                        "flip the sign of the feedback")
+        return _cross_check(proposed)
 
     def _on_params(self, changed: dict[str, Any]) -> None:
         p = self._params

@@ -79,6 +79,12 @@ def _cross_check(v: dict[str, Any]) -> str | None:
     if not v["p_min"] <= v["p0"] <= v["p_max"] or v["p_min"] >= v["p_max"]:
         return f"need p_min <= p0 <= p_max and p_min < p_max, got {v['p_min']}, " \
                f"{v['p0']}, {v['p_max']}"
+    safe = v["p0"] if v["safe_state"] == "p0" else v["p_min"]
+    if abs(v["can.valve_safe_pa"] - safe) > 0.5 * v["can.pressure_pa_per_count"]:
+        return (f"can.valve_safe_pa ({v['can.valve_safe_pa']:g} Pa, the valve module's own "
+                f"fallback when setpoints stop) must equal the driver's safe pressure "
+                f"({safe:g} Pa for safe_state={v['safe_state']}), or the module would undo the "
+                "safe state 100 ms after the driver stops writing")
     if v["p_max"] > 32767 * v["can.pressure_pa_per_count"]:
         return f"p_max {v['p_max']} Pa is not encodable with can.pressure_pa_per_count"
     try:

@@ -22,6 +22,7 @@
     sample_period: 0.005         # [s], read-only
     joint_name: pam_joint        # read-only
     joint_limit: 1.0             # protective stop beyond |theta| [rad]
+    saturation_stop: 1.0         # protective stop after this long at the u_limit [s]; 0 = off
     max_sample_gap: 0.0075       # gaps above this count floor(gap/T - 0.5) missed samples [s]
     restart_gap: 0.02            # gaps above this reset the controller [s]
     latency_warn: 0.0005         # WARN when p99 sample->command latency exceeds this [s]

@@ -275,6 +275,25 @@ def test_protective_stop_latches_until_reset(rig: Rig) -> None:
     assert u != 0.0
 
 
+def test_sustained_saturation_latches_the_protective_stop(ros_context) -> None:
+    """A loop banging at the u_limit inside the joint limit (divergence) is stopped too."""
+    r = Rig(ros_context, [("saturation_stop", 0.02)])  # 4 samples
+    try:
+        r.send_reference(r.origin)
+        t = r.origin + 1_000_000
+        u = [r.sample(t + k * T_NS, 0.8) for k in range(4)]  # 0.8 rad off a 0.3 rad sine
+        assert all(abs(x) == pytest.approx(200e3) for x in u), u
+        assert r.node.protective_stop
+        assert r.sample(t + 4 * T_NS, 0.8) == 0.0  # latched: dP = 0
+        assert spin_until(r.executor, lambda: any(
+            "saturated" in d.message for d in r.diags), 2.0)
+        res = r.call_reset()  # within the joint limit: reset is allowed
+        assert res.success, res.message
+        assert not r.node.protective_stop
+    finally:
+        r.close()
+
+
 def test_nonfinite_sample_no_command_and_error(rig: Rig) -> None:
     rig.send_reference(rig.origin)
     rig.sample(rig.origin + 1_000_000, 0.0)

@@ -131,6 +131,10 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("joint_limit", 1.0, "Protective stop when |theta| exceeds this (latched until "
               "~/reset); keep it inside the rig's end stops", units="rad",
               range=(0.01, math.pi)),
+    ParamSpec("saturation_stop", 1.0, "Protective stop when the command stays at the "
+              "u_limit for this long without a break (the divergence criterion of the "
+              "experiments: a diverging loop bangs between the limits inside the joint "
+              "limit); 0 = off", units="s", range=(0.0, 60.0)),
     ParamSpec("max_sample_gap", 0.0075, "Stamp gap above which samples count as missed: "
               "floor(gap/T - 0.5) of them", units="s", range=(0.0005, 1.0)),
     ParamSpec("restart_gap", 0.02, "Stamp gap after which the controller restarts (reset): "
@@ -283,6 +287,7 @@ class AfsmcController(Node):
         self._last_stamp_ns: int | None = None
         self._last_abs_theta = math.nan
         self._stopped = False
+        self._sat_run = 0
         self._stop_theta = math.nan
         self.counters: dict[str, int] = dict.fromkeys((
             "samples", "commands", "missed_samples", "restarts", "out_of_order",
@@ -349,6 +354,7 @@ class AfsmcController(Node):
         self._restart_gap_ns = round(values["restart_gap"] * 1e9)
         self._u_limit_kpa = values["u_limit"] * KPA_PER_PA
         self._sat_threshold = self._u_limit_kpa * (1.0 - 1e-9)
+        self._sat_stop_n = round(values["saturation_stop"] / values["sample_period"])
 
     def _on_params(self, changed: dict[str, Any]) -> None:
         values = self.params.values
@@ -440,6 +446,14 @@ class AfsmcController(Node):
         counters["commands"] += 1
         if u_kpa >= self._sat_threshold or u_kpa <= -self._sat_threshold:
             counters["saturated"] += 1
+            self._sat_run += 1
+            if self._sat_stop_n and self._sat_run >= self._sat_stop_n:
+                self._latch_stop(
+                    y_rad, f"protective stop: command saturated at +-{self._u_limit_kpa:g} kPa "
+                    f"for {self._sat_run} samples without a break (the loop has diverged); "
+                    "commanding dP = 0 until ~/reset")
+        else:
+            self._sat_run = 0
         self._warned.discard("nonfinite")
         if self._state_pub.get_subscription_count():
             c = self._core.active
@@ -475,12 +489,9 @@ class AfsmcController(Node):
         self.counters["commands"] += 1
         self.counters["protective_stop_samples"] += 1
         if not self._stopped:
-            self._stopped = True
-            self._stop_theta = y_rad
-            self.diagnostics.fault(
-                "protective_stop",
-                f"protective stop: |theta| = {abs(y_rad):.4f} rad > joint_limit "
-                f"{self._joint_limit:.4f} rad; commanding dP = 0 until ~/reset")
+            self._latch_stop(y_rad, f"protective stop: |theta| = {abs(y_rad):.4f} rad > "
+                             f"joint_limit {self._joint_limit:.4f} rad; commanding dP = 0 "
+                             "until ~/reset")
         if self._state_pub.get_subscription_count():
             d = self._state_data
             for i in range(self._n_state):
@@ -491,6 +502,13 @@ class AfsmcController(Node):
             d[7] = (t_pub - t_ns) * 1e-9
             d[8] = MODE_INDEX_STOPPED
             self._state_pub.publish(self._state_msg)
+
+    def _latch_stop(self, y_rad: float, message: str) -> None:
+        """Latch the protective stop (from the next sample on ΔP = 0) and report why."""
+        self._stopped = True
+        self._stop_theta = y_rad
+        self._sat_run = 0
+        self.diagnostics.fault("protective_stop", message)
 
     def _nonfinite(self, message: str) -> None:
         self.counters["nonfinite"] += 1

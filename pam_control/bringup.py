@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import math
 import os
 import signal
@@ -45,6 +46,8 @@ NODE_CLASSES = {
     "afsmc_controller": ("pam_control.nodes.afsmc_controller", "AfsmcController"),
 }
 LIFECYCLE_NODES = ("valve_driver", "angle_sensor")
+#: Set in the children's environment: they die with bringup (see nodes.common.run_node).
+PARENT_PID_ENV = "PAM_PARENT_PID"
 STATE_FIELDS = ("t", "y_ref", "y", "e", "s", "p_hat", "u", "latency", "mode")
 DEFAULT_OUT = "out/bringup"
 
@@ -132,7 +135,9 @@ class RunConfig:
         """Parameters bringup sets on node ``name`` on top of its YAML files."""
         common_can = {"can.interface": self.can_interface, "can.channel": self.channel()}
         table: dict[str, dict[str, Any]] = {
-            "fake_hardware": {**common_can, "preset": self.preset},
+            # 50 Hz is plenty for plots and the true-angle metrics, and keeps 200 Hz of
+            # non-hot-path work off the executor the control loop runs on
+            "fake_hardware": {**common_can, "preset": self.preset, "true_state_period": 0.02},
             "valve_driver": {**common_can, "autostart": False},
             "angle_sensor": {**common_can, "autostart": False},
             "reference_generator": {
@@ -205,7 +210,7 @@ def _ros_args(cfg: RunConfig, name: str) -> list[str]:
         if Path(path).is_file():
             args += ["--params-file", str(path)]
     for key, value in cfg.node_overrides(name).items():
-        args += ["-p", f"{key}:={yaml.safe_dump(value, default_flow_style=True).strip()}"]
+        args += ["-p", f"{key}:={json.dumps(value)}"]  # JSON is YAML, strings stay strings
     return args
 
 
@@ -288,8 +293,8 @@ class Graph:
                 self.children[name] = subprocess.Popen(
                     [sys.executable, "-m", module, "--executor", cfg.executor,
                      *_ros_args(cfg, name)],
-                    start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-                    preexec_fn=_die_with_parent)
+                    start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1",
+                                                 PARENT_PID_ENV: str(os.getpid())})
             self.node = rclpy.create_node("bringup_recorder", namespace=cfg.namespace,
                                           context=context)
             executor.add_node(self.node)
@@ -322,25 +327,38 @@ class Graph:
             self.executor.spin_once(timeout_sec=0.05)
 
     def close(self) -> None:
-        """Safe state first (valves to their safe pressures), then stop and destroy all."""
+        """Safe state first (valves to their safe pressures), then stop and destroy all.
+
+        Every step is attempted even if an earlier one fails (the failure is logged), so a
+        fault in one node cannot keep the others, or the child processes, running.
+        """
+        steps: list[tuple[str, Any]] = []
         for name in LIFECYCLE_NODES:
             safe = getattr(self.nodes.get(name), "shutdown_safely", None)
             if safe is not None:
-                safe()
-        for child in self.children.values():
-            _stop_child(child)
+                steps.append((f"{name}: safe state", safe))
+        for name, child in self.children.items():
+            steps.append((f"{name}: stop process", lambda c=child: _stop_child(c)))
         for name in reversed(list(self.nodes)):
-            safe = getattr(self.nodes[name], "shutdown_safely", None)
+            node = self.nodes[name]
+            safe = getattr(node, "shutdown_safely", None)
             if name not in LIFECYCLE_NODES and safe is not None:
-                safe()
-            self.executor.remove_node(self.nodes[name])
-            self.nodes[name].destroy_node()
+                steps.append((f"{name}: shut down", safe))
+            steps.append((f"{name}: destroy", lambda n=node: self._destroy(n)))
+        if getattr(self, "node", None) is not None:
+            steps.append(("recorder: destroy", lambda: self._destroy(self.node)))
+        for what, step in steps:
+            try:
+                step()
+            except Exception as exc:  # noqa: BLE001 - keep tearing down the rest
+                print(f"bringup: {what} failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         self.nodes.clear()
-        node = getattr(self, "node", None)
-        if node is not None:
-            self.executor.remove_node(node)
-            node.destroy_node()
-            self.node = None
+        self.children.clear()
+        self.node = None
+
+    def _destroy(self, node: Any) -> None:
+        self.executor.remove_node(node)
+        node.destroy_node()
 
 
 def run(cfg: RunConfig) -> dict[str, Any]:
@@ -352,10 +370,11 @@ def run(cfg: RunConfig) -> dict[str, Any]:
 
     context = Context()
     rclpy.init(context=context, args=["bringup"])
-    executor = make_executor(cfg.executor, context)
     summary: dict[str, Any] = {}
     graph: Graph | None = None
+    executor: Any = None
     try:
+        executor = make_executor(cfg.executor, context)
         graph = Graph(cfg, context, executor)
         graph.start()
         if not cfg.quiet:
@@ -368,24 +387,12 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     finally:
         if graph is not None:
             graph.close()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown(context=context)
     if summary and cfg.out:
         write_outputs(cfg, summary)
     return summary
-
-
-def _die_with_parent() -> None:
-    """In a child (Linux): SIGTERM when the parent dies, so no node outlives a killed bringup.
-
-    The children run in sessions of their own (a terminal's Ctrl-C reaches bringup only, which
-    stops them in order), so without this a SIGKILLed bringup would leave them running.
-    """
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        pr_set_pdeathsig = 1
-        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
 def _stop_child(child: subprocess.Popen, grace: float = 5.0) -> None:
@@ -408,7 +415,13 @@ def summarize(cfg: RunConfig, recorder: Recorder, nodes: dict[str, Any]) -> dict
     t = rows[:, 0] - rows[0, 0]
     err_deg = rows[:, 3] * DEG_PER_RAD
     u_kpa = rows[:, 6] / 1e3
-    track = metrics.tracking_summary(t, err_deg, u_kpa, 0.005, frequency=cfg.frequency)
+    stopped = np.flatnonzero(rows[:, 8] < 0)  # mode index -1: protective stop latched
+    t_stop = float(t[stopped[0]]) if stopped.size else None
+    track = metrics.tracking_summary(t, err_deg, u_kpa, 0.005, frequency=cfg.frequency,
+                                     t_end=t_stop)
+    controller = nodes.get("afsmc_controller")
+    missed = (controller.counters["missed_samples"] if controller is not None
+              else metrics.missed_samples(rows[:, 0], 0.005))
     valve = nodes.get("valve_driver")
     latencies = np.asarray(valve.latency_samples_ns(), dtype=float) * 1e-6 if valve else []
     lat = metrics.latency_stats(latencies)
@@ -422,7 +435,7 @@ def summarize(cfg: RunConfig, recorder: Recorder, nodes: dict[str, Any]) -> dict
         "saturation_share": metrics.saturation_fraction(u_kpa, -200.0, 200.0),
         "sample_to_valve_ms": lat, "sample_to_command_ms": loop_lat,
         "latency_ms_samples": [float(x) for x in latencies],
-        "missed_samples": metrics.missed_samples(rows[:, 0], 0.005),
+        "missed_samples": int(missed), "protective_stop_s": t_stop,
         "rows": rows,
     }
     return summary
@@ -490,6 +503,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"  sample->command latency p50 {cmd['p50']:.3f} ms, p99 {cmd['p99']:.3f} ms",
         f"  missed samples {summary['missed_samples']}",
     ]
+    if summary["protective_stop_s"] is not None:
+        lines.insert(3, f"  PROTECTIVE STOP latched at t = {summary['protective_stop_s']:.2f} s "
+                        "(the metrics cover the run before it; see /diagnostics)")
     if "csv" in summary:
         lines.append(f"  log {summary['csv']}" + (f", plot {summary['png']}"
                                                     if "png" in summary else ""))

@@ -185,8 +185,9 @@ class AdcClient:
         deadline = t_sync + timeout
         dec, on_frame, mono = self.decoder, self.on_frame, time.monotonic
         while True:
-            remaining = deadline - mono()
-            msg = bus.recv(remaining) if remaining > 0 else None
+            # look at least once: on 'inproc' the answer is queued before send() returns, even
+            # when send() itself took longer than the timeout
+            msg = bus.recv(max(deadline - mono(), 0.0))
             if msg is None:
                 self.timeouts += 1
                 return None

@@ -1,8 +1,8 @@
 r"""Look-ahead reference windows: sampling, cubic Hermite evaluation, coverage (no rclpy).
 
-The reference generator publishes, every 20 ms, a *window* of the reference: points
-:math:`(t_i, y_i, \dot y_i)` on a grid of the sample period T from the publish time (rounded
-down to the grid) over a horizon (0.25 s). At each sample stamp :math:`t_k` the controller
+The reference generator publishes, every 200 ms (5 Hz), a *window* of the reference: points
+:math:`(t_i, y_i, \dot y_i)` every 25 ms (``point_spacing``) from the publish time (rounded
+down to that grid) over a horizon (0.5 s). At each sample stamp :math:`t_k` the controller
 needs :math:`y^*_k = y^*(t_k)` and :math:`y^*_{k+1} = y^*(t_k + T)` (Eq. 16) without adding a
 sample of lag, so it evaluates the newest window that covers :math:`t_k + T` by cubic
 Hermite interpolation between the two neighbouring points:

@@ -424,6 +424,7 @@ def run_node(
         _print_help(prog, description, specs)
         return 0
     kind = pop_option(args, "--executor", os.environ.get("PAM_EXECUTOR", "events"))
+    die_with_parent(os.environ.get("PAM_PARENT_PID"))
     rclpy.init(args=[prog, *args])
     context = rclpy.get_default_context()
     node: Node | None = None
@@ -448,6 +449,27 @@ def run_node(
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def die_with_parent(parent_pid: str | None) -> None:
+    """Get SIGTERM when the parent ``parent_pid`` dies (Linux ``PR_SET_PDEATHSIG``).
+
+    bringup starts its child nodes in sessions of their own (a terminal's Ctrl-C reaches
+    bringup only, which stops them in order) and names itself in ``PAM_PARENT_PID``: without
+    this a SIGKILLed bringup would leave them running. Armed here, after ``exec``, rather than
+    in a ``preexec_fn`` of the multi-threaded parent. SIGTERM then ends the node through its
+    normal shutdown path.
+    """
+    if not parent_pid or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import os
+    import signal
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+    if os.getppid() != int(parent_pid):  # the parent died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _is_startup_error(exc: BaseException) -> bool:

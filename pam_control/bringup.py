@@ -214,6 +214,34 @@ def _ros_args(cfg: RunConfig, name: str) -> list[str]:
     return args
 
 
+_stop_signal: list[int] = []
+
+
+def install_stop_handlers() -> None:
+    """Turn SIGINT and SIGTERM into a stop request that bringup's spin loops act on.
+
+    rclpy installs no signal handlers for a non-default context: without this SIGTERM would
+    end the process on the spot, with the valves at their last command. The handler only
+    records the signal; :func:`spin_once` raises ``KeyboardInterrupt`` from plain Python
+    between two executor steps (raised inside an executor callback, the exception would come
+    out of the bindings as an opaque ``RuntimeError``), and the ``finally`` blocks put the
+    valves in their safe state.
+    """
+    def handler(signum: int, frame: Any) -> None:
+        _stop_signal.append(signum)
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def spin_once(executor: Any, timeout: float = 0.05) -> None:
+    """One executor step; raise ``KeyboardInterrupt`` if a stop signal has arrived."""
+    if not _stop_signal:
+        executor.spin_once(timeout_sec=timeout)
+    if _stop_signal:
+        raise KeyboardInterrupt(f"signal {_stop_signal[0]}")
+
+
 def call_trigger(node: Any, executor: Any, service: str, timeout: float = 10.0,
                  attempt: float = 1.0) -> bool:
     """Call a ``std_srvs/Trigger`` service; True if it answered with success.
@@ -230,12 +258,12 @@ def call_trigger(node: Any, executor: Any, service: str, timeout: float = 10.0,
     deadline = time.monotonic() + timeout
     try:
         while not client.service_is_ready() and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+            spin_once(executor)
         while client.service_is_ready() and time.monotonic() < deadline:
             future = client.call_async(Trigger.Request())
             retry_at = min(deadline, time.monotonic() + attempt)
             while not future.done() and time.monotonic() < retry_at:
-                executor.spin_once(timeout_sec=0.05)
+                spin_once(executor)
             if future.done():
                 result = future.result()
                 return bool(result is not None and result.success)
@@ -254,7 +282,7 @@ def _wait_for_graph(node: Any, executor: Any, timeout: float) -> bool:
                 and node.count_publishers("reference") >= 1
                 and node.count_subscribers("reference") >= 1):
             return True
-        executor.spin_once(timeout_sec=0.05)
+        spin_once(executor)
     return False
 
 
@@ -324,7 +352,7 @@ class Graph:
         """Spin the executor for ``duration`` seconds (returns early on shutdown)."""
         deadline = time.monotonic() + duration
         while self.context.ok() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+            spin_once(self.executor)
 
     def close(self) -> None:
         """Safe state first (valves to their safe pressures), then stop and destroy all.
@@ -558,22 +586,10 @@ def parse_args(argv: Sequence[str] | None) -> RunConfig:
         params_files=a.params_file, set_params=set_params)
 
 
-def terminate_like_interrupt() -> None:
-    """Make SIGTERM raise KeyboardInterrupt, so ``finally`` blocks put the valves safe.
-
-    rclpy installs no signal handlers for a non-default context: without this, SIGTERM would
-    end the process on the spot, with the valves at their last command.
-    """
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    signal.signal(signal.SIGTERM, handler)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``bringup``."""
     cfg = parse_args(argv)
-    terminate_like_interrupt()
+    install_stop_handlers()
     try:
         summary = run(cfg)
     except KeyboardInterrupt:

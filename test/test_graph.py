@@ -223,3 +223,19 @@ def test_killed_bringup_leaves_no_orphan_nodes(processes: Any) -> None:
     finally:
         for pid in _pids_in_namespace(ns):
             os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_to_bringup_puts_the_valves_safe_and_exits(processes: Any, sig: int) -> None:
+    """SIGTERM (a process manager) and SIGINT (Ctrl-C) both end through the safe teardown."""
+    from pam_test_utils import wait_until
+
+    bringup = processes.start("pam_control.bringup", [
+        "--duration", "60", "--namespace", f"/sig_{int(sig)}", "--out", ""])
+    assert wait_until(lambda: "bringup: composed layout" in bringup.output(), 30.0), \
+        bringup.output()
+    os.kill(bringup.pid, sig)
+    bringup.popen.wait(timeout=20)
+    out = bringup.output()
+    assert bringup.popen.returncode == 130, out[-2000:]
+    assert "the valves were set to their safe state" in out

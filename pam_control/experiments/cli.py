@@ -192,9 +192,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "graph":
         try:
             importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
-            from pam_control.bringup import terminate_like_interrupt
+            from pam_control.bringup import install_stop_handlers
 
-            terminate_like_interrupt()
+            install_stop_handlers()
         except ModuleNotFoundError as exc:
             if exc.name != GRAPH_MODULE:
                 raise

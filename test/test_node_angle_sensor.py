@@ -178,34 +178,3 @@ def test_deactivate_stops_sampling(bench: Any) -> None:
     assert len(b.samples) == n
     b.sensor.trigger_activate()
     assert spin_until(b.executor, lambda: len(b.samples) >= n + 3, 2.0)
-
-
-def test_help_prints_parameters(capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_control.nodes.angle_sensor import main
-
-    assert main(["--help"]) == 0
-    out = capsys.readouterr().out
-    assert "calibration.rad_per_count" in out and "sample_timeout" in out
-
-
-def test_config_yaml_equals_the_code_defaults(ros_context: Any) -> None:
-    from pathlib import Path
-
-    from pam_control.nodes.angle_sensor import PARAMS, AngleSensor
-
-    path = Path(__file__).resolve().parents[1] / "config" / "angle_sensor.yaml"
-    import yaml
-
-    def flat(d: dict[str, Any], prefix: str = "") -> set[str]:
-        return set().union(*(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k}
-                             for k, v in d.items()))
-
-    assert flat(yaml.safe_load(path.read_text())["/**"]["ros__parameters"]) == \
-        {spec.name for spec in PARAMS}
-    node = AngleSensor(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
-    try:
-        for spec in PARAMS:
-            value = node.get_parameter(spec.name).value
-            assert (value, type(value)) == (spec.default, type(spec.default)), spec.name
-    finally:
-        node.destroy_node()

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from pam_test_utils import spin_for, spin_until
 
 from pam_control.core.reference_window import WindowStore
@@ -334,14 +332,3 @@ def test_missed_samples_and_order(rig: Rig) -> None:
     assert rig.node.counters["restarts"] == 1
     level, message, values = rig.node._fill_diagnostics()
     assert values["missed_samples"] == 8 and "latency_p99_ms" in values
-
-
-def test_yaml_defaults_and_help(capsys) -> None:
-    from pam_control.nodes import afsmc_controller
-
-    path = Path(__file__).resolve().parents[1] / "config" / "afsmc_controller.yaml"
-    params = _flatten(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
-    assert params == {spec.name: spec.default for spec in afsmc_controller.PARAMS}
-    assert afsmc_controller.main(["--help"]) == 0
-    out = capsys.readouterr().out
-    assert "afsmc.alpha" in out and "joint_limit" in out

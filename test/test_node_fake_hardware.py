@@ -153,34 +153,3 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     assert states and states[-1].position[0] == pytest.approx(theta, abs=50 * RAD_PER_COUNT)
     assert list(states[-1].effort[1:3]) == pytest.approx([230e3, 170e3], abs=1e3)
     executor.shutdown()
-
-
-def test_help_prints_parameters(capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_control.nodes.fake_hardware import main
-
-    assert main(["--help"]) == 0
-    out = capsys.readouterr().out
-    assert "rig_overrides" in out and "load_mass" in out and "can.interface" in out
-
-
-def test_config_yaml_equals_the_code_defaults(ros_context: Any) -> None:
-    from pathlib import Path
-
-    from pam_control.nodes.fake_hardware import PARAMS, FakeHardware
-
-    path = Path(__file__).resolve().parents[1] / "config" / "fake_hardware.yaml"
-    import yaml
-
-    def flat(d: dict[str, Any], prefix: str = "") -> set[str]:
-        return set().union(*(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k}
-                             for k, v in d.items()))
-
-    assert flat(yaml.safe_load(path.read_text())["/**"]["ros__parameters"]) == \
-        {spec.name for spec in PARAMS}
-    node = FakeHardware(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
-    try:
-        for spec in PARAMS:
-            value = node.get_parameter(spec.name).value
-            assert (value, type(value)) == (spec.default, type(spec.default)), spec.name
-    finally:
-        node.destroy_node()

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from pam_test_utils import spin_for, spin_until
 
 NS = "/h6ref"
@@ -209,14 +207,3 @@ def test_no_autostart_publishes_nothing_until_start(ros_context) -> None:
         h.collect(2)
     finally:
         h.close()
-
-
-def test_yaml_defaults_and_help(capsys) -> None:
-    from pam_control.nodes import reference_generator
-
-    path = Path(__file__).resolve().parents[1] / "config" / "reference_generator.yaml"
-    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
-    assert params == {spec.name: spec.default for spec in reference_generator.PARAMS}
-    assert reference_generator.main(["--help"]) == 0
-    out = capsys.readouterr().out
-    assert "horizon" in out and "mixed_sine" in out

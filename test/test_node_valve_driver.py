@@ -257,34 +257,3 @@ def test_bad_parameters_are_refused_with_a_reason(make_rig: Any) -> None:
     with pytest.raises(ValueError, match="p_min <= p0"):
         ValveDriver(context=d.context, parameter_overrides=[Parameter("p0", value=500e3)],
                     namespace="other")
-
-
-def test_help_prints_parameters(capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_control.nodes.valve_driver import main
-
-    assert main(["--help"]) == 0
-    out = capsys.readouterr().out
-    assert "command_timeout" in out and "safe_state" in out and "can.channel" in out
-
-
-def test_config_yaml_equals_the_code_defaults(ros_context: Any) -> None:
-    from pathlib import Path
-
-    from pam_control.nodes.valve_driver import PARAMS, ValveDriver
-
-    path = Path(__file__).resolve().parents[1] / "config" / "valve_driver.yaml"
-    import yaml
-
-    def flat(d: dict[str, Any], prefix: str = "") -> set[str]:
-        return set().union(*(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k}
-                             for k, v in d.items()))
-
-    assert flat(yaml.safe_load(path.read_text())["/**"]["ros__parameters"]) == \
-        {spec.name for spec in PARAMS}
-    node = ValveDriver(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
-    try:
-        for spec in PARAMS:
-            value = node.get_parameter(spec.name).value
-            assert (value, type(value)) == (spec.default, type(spec.default)), spec.name
-    finally:
-        node.destroy_node()

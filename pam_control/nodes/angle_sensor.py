@@ -18,7 +18,7 @@ import sys
 from typing import Any
 
 import can
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 
 from pam_control.canbus.bus import CanBusError
@@ -33,6 +33,7 @@ from pam_control.nodes.common import (
     ModuleWatch,
     ParameterTable,
     ParamSpec,
+    ReleasingLifecycleNode,
     Throttle,
     can_config,
     can_param_specs,
@@ -102,7 +103,7 @@ def _cross_check(v: dict[str, Any]) -> str | None:
     return None
 
 
-class AngleSensor(LifecycleNode):
+class AngleSensor(ReleasingLifecycleNode):
     """Lifecycle node sampling the joint angle over CAN; see the module doc.
 
     Parameters
@@ -257,20 +258,8 @@ class AngleSensor(LifecycleNode):
         self._state_label = "inactive"
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Close the bus and destroy the ROS entities."""
-        self._release("unconfigured")
-        return _SUCCESS
 
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Release everything."""
-        self._release("finalized")
-        return _SUCCESS
 
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Release everything (back to unconfigured)."""
-        self._release("unconfigured")
-        return _SUCCESS
 
     def _release(self, label: str) -> None:
         self.shutdown_safely()

@@ -30,6 +30,7 @@ from rcl_interfaces.msg import (
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -673,3 +674,28 @@ class ModuleWatch:
             self.restarts += 1
             return f"CAN node {self.node_id:#x} reported NMT state {state:#04x}: started again"
         return None
+
+
+class ReleasingLifecycleNode(LifecycleNode):
+    """A driver's lifecycle: cleanup, shutdown and error all end in ``_release(label)``.
+
+    Subclasses implement ``_release``: the safe state first, then bus and ROS entities.
+    """
+
+    def _release(self, label: str) -> None:
+        raise NotImplementedError
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Safe state, close the bus, destroy the ROS entities (back to unconfigured)."""
+        self._release("unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Safe state and release everything (finalized)."""
+        self._release("finalized")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Safe state and release everything (back to unconfigured)."""
+        self._release("unconfigured")
+        return TransitionCallbackReturn.SUCCESS

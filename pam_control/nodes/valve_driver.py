@@ -18,7 +18,7 @@ from typing import Any
 
 import can
 import numpy as np
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import FluidPressure, JointState
 
 from pam_control.canbus.bus import CanBusError
@@ -35,6 +35,7 @@ from pam_control.nodes.common import (
     ModuleWatch,
     ParameterTable,
     ParamSpec,
+    ReleasingLifecycleNode,
     Throttle,
     can_config,
     can_param_specs,
@@ -94,7 +95,7 @@ def _cross_check(v: dict[str, Any]) -> str | None:
     return None
 
 
-class ValveDriver(LifecycleNode):
+class ValveDriver(ReleasingLifecycleNode):
     """Lifecycle node writing Eq. 1 set pressures to the valve module; see the module doc.
 
     Parameters
@@ -315,20 +316,8 @@ class ValveDriver(LifecycleNode):
         self._state_label = "inactive"
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Safe state, close the bus, destroy the ROS entities."""
-        self._release("unconfigured")
-        return _SUCCESS
 
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Safe state and release everything."""
-        self._release("finalized")
-        return _SUCCESS
 
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Safe state and release everything (back to unconfigured)."""
-        self._release("unconfigured")
-        return _SUCCESS
 
     def _release(self, label: str) -> None:
         self.shutdown_safely()

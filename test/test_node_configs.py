@@ -1,0 +1,62 @@
+"""Every node's ``config/<node>.yaml`` states exactly the code's defaults, and ``--help`` says so.
+
+One check for all nodes: the YAML (ROS parameter file keyed ``/**``) names every declared
+parameter with its default value and type, loading it through ``--params-file`` changes
+nothing, and ``--help`` lists every parameter without starting ROS.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import pytest
+import yaml
+from pam_test_utils import REPO
+
+NODES = {
+    "valve_driver": "ValveDriver",
+    "angle_sensor": "AngleSensor",
+    "reference_generator": "ReferenceGenerator",
+    "afsmc_controller": "AfsmcController",
+    "fake_hardware": "FakeHardware",
+}
+
+
+def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(NODES))
+def test_config_yaml_states_the_code_defaults(name: str, ros_context: Any) -> None:
+    module = importlib.import_module(f"pam_control.nodes.{name}")
+    path = REPO / "config" / f"{name}.yaml"
+    in_file = _flatten(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
+    defaults = {spec.name: spec.default for spec in module.PARAMS}
+    assert set(in_file) == set(defaults)
+    for key, value in in_file.items():
+        assert (value, type(value)) == (defaults[key], type(defaults[key])), key
+    node = getattr(module, NODES[name])(
+        context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+    try:
+        for spec in module.PARAMS:
+            value = node.get_parameter(spec.name).value
+            assert (value, type(value)) == (spec.default, type(spec.default)), spec.name
+    finally:
+        getattr(node, "shutdown_safely", lambda: None)()
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("name", sorted(NODES))
+def test_help_lists_every_parameter(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    module = importlib.import_module(f"pam_control.nodes.{name}")
+    assert module.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    missing = [spec.name for spec in module.PARAMS if spec.name not in out]
+    assert not missing, missing

@@ -136,3 +136,17 @@ def test_two_hosts_on_one_channel_do_not_deadlock() -> None:
         adc.stop()
         for bus in buses:
             bus.shutdown()
+
+
+def test_filters_are_applied_before_queueing() -> None:
+    ch = _channel()
+    a = open_bus("inproc", ch)
+    b = open_bus("inproc", ch, can_filters=[{"can_id": 0x190, "can_mask": 0x7FF}])
+    try:
+        for arb in (0x080, 0x1A0, 0x190, 0x720):
+            a.send(can.Message(arbitration_id=arb, is_extended_id=False))
+        assert b._queue.qsize() == 1  # only the matching frame was copied and queued
+        assert b.recv(0.0).arbitration_id == 0x190
+    finally:
+        a.shutdown()
+        b.shutdown()

@@ -6,8 +6,9 @@ module that answers from a thread of its own costs two thread wake-ups per SYNC 
 on a 1 Mbit/s bus does not take, and that counts against the loop's sample->valve budget.
 
 :class:`InProcessBus` is a :class:`can.BusABC` like any other, so the drivers use it unchanged
-(``send``/``recv``, filters, ``shutdown``). Frames go to every other bus on the same channel.
-A bus with a *responder* (:meth:`InProcessBus.set_responder`, used by
+(``send``/``recv``, filters, ``shutdown``). Frames go to every other bus on the same channel
+whose filters (``can_filters``) they match; a filtered-out frame is not even copied. A bus with
+a *responder* (:meth:`InProcessBus.set_responder`, used by
 :class:`~pam_control.canbus.devices.DeviceHost`) has each frame handed to it in the sender's
 thread instead of queued: the emulated module has answered by the time ``send`` returns, as
 a real module answers within the frame time. Timestamps are ``time.time()`` at send, as with
@@ -78,6 +79,8 @@ class InProcessBus(can.BusABC):
         for peer in tuple(self._peers):
             if peer is self and not self.receive_own_messages:
                 continue
+            if peer._filters and not peer._matches_filters(msg):
+                continue
             copy = can.Message(
                 timestamp=stamp, arbitration_id=msg.arbitration_id,
                 is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
@@ -92,14 +95,15 @@ class InProcessBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._open:
             raise can.CanOperationError("bus is shut down")
+        # frames are filtered in send(): what is queued already matched this bus's filters
         try:
             if timeout is None:
-                return self._queue.get(), False
+                return self._queue.get(), True
             if timeout <= 0:
-                return self._queue.get_nowait(), False
-            return self._queue.get(timeout=timeout), False
+                return self._queue.get_nowait(), True
+            return self._queue.get(timeout=timeout), True
         except queue.Empty:
-            return None, False
+            return None, True
 
     def shutdown(self) -> None:
         """Leave the channel; frames are no longer delivered to this bus."""

@@ -220,7 +220,9 @@ class AngleSensor(ReleasingLifecycleNode):
         p = self._params
         try:
             cfg = can_config(p.values, heartbeat_timeout_s=p["heartbeat_timeout"])
-            self._bus = open_can_bus(p.values)
+            adc = cfg.adc_node_id
+            self._bus = open_can_bus(p.values, receive_ids=(
+                cfg.adc_tpdo_id, cfg.heartbeat_id(adc), cfg.emcy_id(adc)))
         except (CanBusError, ValueError) as exc:
             self._diag.fault("bus_open", str(exc), ERROR)
             return _FAILURE

@@ -595,8 +595,13 @@ def can_config(values: dict[str, Any], **extra: Any) -> CanConfig:
     return CanConfig.from_dict(fields)
 
 
-def open_can_bus(values: dict[str, Any]) -> can.BusABC:
+def open_can_bus(values: dict[str, Any], receive_ids: Sequence[int] = ()) -> can.BusABC:
     """Open the bus named by a node's ``can.interface``/``can.channel``/``can.bitrate``.
+
+    ``receive_ids``: the only (11-bit) COB-IDs the node wants to receive; installed as
+    python-can filters (kernel filters on SocketCAN; applied before a frame is even copied on
+    ``inproc``), so a driver does not spend its 5 ms period decoding the other module's
+    frames. Empty: receive everything.
 
     Raises
     ------
@@ -605,8 +610,9 @@ def open_can_bus(values: dict[str, Any]) -> can.BusABC:
     """
     from pam_control.canbus.bus import open_bus
 
+    filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in receive_ids]
     return open_bus(values["can.interface"], values["can.channel"],
-                    values["can.bitrate"] or None)
+                    values["can.bitrate"] or None, can_filters=filters or None)
 
 
 class ModuleWatch:

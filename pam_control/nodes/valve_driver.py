@@ -272,7 +272,10 @@ class ValveDriver(ReleasingLifecycleNode):
         p = self._params
         try:
             self._cfg = can_config(p.values, heartbeat_timeout_s=p["heartbeat_timeout"])
-            self._bus = open_can_bus(p.values)
+            valve = self._cfg.valve_node_id
+            self._bus = open_can_bus(p.values, receive_ids=(
+                self._cfg.valve_tpdo_id, self._cfg.heartbeat_id(valve),
+                self._cfg.emcy_id(valve)))
         except (CanBusError, ValueError) as exc:
             self._diag.fault("bus_open", str(exc), ERROR)
             return _FAILURE

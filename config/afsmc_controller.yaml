@@ -10,6 +10,7 @@
       k_sw: 0.5                  # reaching-law gain K_sw (Table 2) [-]
       alpha: 0.1                 # sliding surface, 0 < alpha < 1 (Table 2) [-]
       phi: 0.04                  # adaptation rate (Table 2) [-]
+      update_weights: previous   # Eq. 21 on W(s_k-1) (Eq. 36 holds); current = as printed
     smc:
       k_sw: 0.5                  # [-]
       alpha: 0.1                 # [-]
@@ -22,7 +23,9 @@
     sample_period: 0.005         # [s], read-only
     joint_name: pam_joint        # read-only
     joint_limit: 1.0             # protective stop beyond |theta| [rad]
+    tracking_error_limit: 0.35   # protective stop beyond |y* - y| (20 deg) [rad]
     saturation_stop: 1.0         # protective stop after this long at the u_limit [s]; 0 = off
+    resync_tolerance: 0.0005     # off-grid samples (|gap - T| > this) are put back on the grid [s]
     max_sample_gap: 0.0075       # gaps above this count floor(gap/T - 0.5) missed samples [s]
     restart_gap: 0.02            # gaps above this reset the controller [s]
     latency_warn: 0.0005         # WARN when p99 sample->command latency exceeds this [s]

@@ -476,9 +476,11 @@ def write_outputs(cfg: RunConfig, summary: dict[str, Any]) -> None:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = summary["rows"]
-    np.savetxt(out / "log.csv", rows, delimiter=",", header=",".join(
-        ["t_s", "y_ref_rad", "y_rad", "e_rad", "s_rad", "p_hat_rad", "u_pa", "latency_s",
-         "mode"]), comments="", fmt="%.9g")
+    table = np.column_stack([rows[:, 0] - rows[0, 0], rows])
+    np.savetxt(out / "log.csv", table, delimiter=",", header=",".join(
+        ["t_s", "stamp_s", "y_ref_rad", "y_rad", "e_rad", "s_rad", "p_hat_rad", "u_pa",
+         "latency_s", "mode"]), comments="",
+        fmt=["%.6f", "%.6f", "%.9g", "%.9g", "%.9g", "%.9g", "%.9g", "%.6g", "%.6g", "%.0f"])
     summary["csv"] = str(out / "log.csv")
     if not cfg.plot:
         return

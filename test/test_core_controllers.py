@@ -459,3 +459,37 @@ def test_joint_state_and_noop_switch() -> None:
     u = jc.step(0.0, 1.0, 1.0)
     st = jc.state()
     assert st == {"mode": "smc", "e": 1.0, "s": 1.0, "p_hat": 0.0, "u": u}
+
+
+def test_resync_puts_the_history_on_the_grid_in_closed_form() -> None:
+    """After resync(y', e') the SMC's next command is Eq. 16 with y_{k-1} = y', e_{k-1} = e'."""
+    from pam_control.core.controllers import make_smc
+
+    a1, a2, b1, b2, k_sw, alpha = -1.9345, 0.9765, 0.0126, 0.0124, 0.5, 0.1
+    c = make_smc()
+    for y, r0, r1 in ((0.0, 0.1, 0.2), (0.05, 0.2, 0.3), (0.12, 0.3, 0.4)):
+        c.step(y, r0, r1)
+    u_prev = c.u
+    y_prev, e_prev = 0.2, 0.15  # the on-grid values the caller interpolated
+    c.resync(y_prev, e_prev)
+    y, r0, r1 = 0.3, 0.45, 0.55
+    e = r0 - y
+    s = e + alpha * e_prev
+    expected = (r1 + a1 * y + a2 * y_prev - b2 * u_prev + alpha * e - s / (1 + k_sw)) / b1
+    assert c.step(y, r0, r1) == pytest.approx(expected, rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["afsmc", "smc", "pid"])
+def test_resync_with_the_on_grid_values_changes_nothing(mode: str) -> None:
+    from pam_control.core.controllers import JointController
+
+    ref = [5.0 * math.sin(0.02 * k) for k in range(80)]
+    plain, synced = JointController(mode), JointController(mode)
+    y_hist: list[float] = []
+    for k in range(60):
+        y = 0.9 * ref[k]
+        if k > 10:  # resync to exactly what the controller already holds
+            synced.resync(y_hist[-1], ref[k - 1] - y_hist[-1])
+        assert synced.step(y, ref[k], ref[k + 1]) == pytest.approx(
+            plain.step(y, ref[k], ref[k + 1]), abs=1e-12)
+        y_hist.append(y)

@@ -65,7 +65,9 @@ def _tracking(graph: Graph) -> tuple[dict[str, float], np.ndarray]:
 def _offline_rmse(mode: str, latency_s: float, duration: float) -> float:
     """RMSE [deg] of the same scenario simulated offline at the graph's measured latency."""
     traj = make_trajectory("sine", amplitude=20.0, frequency=0.5)
-    result = simulate(build_controller(mode), RigModel(load_preset("paper"), seed=0), traj,
+    # the nodes' AFSMC runs Eq. 21 on W(s_k-1) (afsmc.update_weights: previous)
+    name = "afsmc_prev" if mode == "afsmc" else mode
+    result = simulate(build_controller(name), RigModel(load_preset("paper"), seed=0), traj,
                       duration, latency=latency_s)
     assert not result.diverged, result.divergence_reason
     return metrics.tracking_summary(result.t, result.e, result.u, 0.005,

@@ -275,7 +275,8 @@ def test_protective_stop_latches_until_reset(rig: Rig) -> None:
 
 def test_sustained_saturation_latches_the_protective_stop(ros_context) -> None:
     """A loop banging at the u_limit inside the joint limit (divergence) is stopped too."""
-    r = Rig(ros_context, [("saturation_stop", 0.02)])  # 4 samples
+    r = Rig(ros_context, [("saturation_stop", 0.02),  # 4 samples
+                          ("tracking_error_limit", 1.5)])  # isolate this criterion
     try:
         r.send_reference(r.origin)
         t = r.origin + 1_000_000
@@ -332,3 +333,19 @@ def test_missed_samples_and_order(rig: Rig) -> None:
     assert rig.node.counters["restarts"] == 1
     level, message, values = rig.node._fill_diagnostics()
     assert values["missed_samples"] == 8 and "latency_p99_ms" in values
+
+
+def test_tracking_error_limit_latches_the_protective_stop(ros_context) -> None:
+    r = Rig(ros_context, [("tracking_error_limit", 0.2), ("saturation_stop", 0.0)])
+    try:
+        r.send_reference(r.origin)
+        t = r.origin + 1_000_000
+        r.sample(t, 0.05)  # close to the 0.3 rad sine: fine
+        assert not r.node.protective_stop
+        r.sample(t + T_NS, 0.6)  # 0.6 rad off the reference near 0: beyond 0.2 rad
+        assert r.node.protective_stop
+        assert r.sample(t + 2 * T_NS, 0.6) == 0.0
+        assert spin_until(r.executor, lambda: any(
+            "tracking error" in d.message for d in r.diags), 2.0)
+    finally:
+        r.close()

@@ -264,6 +264,32 @@ class SlidingModeController:
         self._e = e_prev_f
         self._match_pending = True
 
+    def resync(self, y_prev: float, e_prev: float) -> None:
+        r"""Put the last output and error back on the nominal sample grid (keeps D, bias, u).
+
+        The law assumes samples exactly T apart. When a sample arrives off the grid (a
+        late timer tick, a missed sample), the caller interpolates the measured angle at
+        :math:`t_k - T` and passes it with the error there; the next :meth:`step` then uses
+        :math:`y_{k-1} = y(t_k - T)` instead of the off-grid sample, so the law's implicit
+        velocity term stays right. The command history is unchanged: it already holds what
+        the valve kept applying. Only the newest output of the history is replaced (exact for
+        n = 2). No-op before the first step.
+
+        Parameters
+        ----------
+        y_prev : float
+            :math:`y(t_k - T)` [deg].
+        e_prev : float
+            :math:`y^*(t_k - T) - y(t_k - T)` [deg].
+        """
+        y_f = as_finite("y_prev", y_prev)
+        e_f = as_finite("e_prev", e_prev)
+        if not self._started:
+            return
+        if self._y_past:
+            self._y_past = [y_f, *self._y_past[1:]]
+        self._e_prev = e_f
+
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         r"""One control period: measure :math:`y_k`, return the applied :math:`u_k` [kPa].
 
@@ -600,6 +626,21 @@ class PidController:
         self._u = u_prev
         self._u_unsat = u_prev
 
+    def resync(self, y_prev: float, e_prev: float) -> None:
+        """Put the last measured output back on the nominal grid (see the sliding-mode law's).
+
+        Parameters
+        ----------
+        y_prev : float
+            :math:`y(t_k - T)` [deg] (the derivative on measurement uses it).
+        e_prev : float
+            Error at :math:`t_k - T` [deg] (unused: the PID integrates the current error).
+        """
+        y_f = as_finite("y_prev", y_prev)
+        as_finite("e_prev", e_prev)
+        if self._started:
+            self._y_prev = y_f
+
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         """One control period: measure :math:`y_k` [deg], return the applied :math:`u_k` [kPa].
 
@@ -824,6 +865,21 @@ class JointController:
             new.reset()
         self._mode = name
         self._active = new
+
+    def resync(self, y_prev: float, e_prev: float) -> None:
+        """Resynchronise the active controller and the loop record to the nominal grid.
+
+        Parameters
+        ----------
+        y_prev : float
+            :math:`y(t_k - T)` [deg], interpolated from the measured samples.
+        e_prev : float
+            :math:`y^*(t_k - T) - y(t_k - T)` [deg].
+        """
+        self._active.resync(y_prev, e_prev)
+        if self._y_past:
+            self._y_past = [float(y_prev), *self._y_past[1:]]
+            self._e_prev = float(e_prev)
 
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         """Step the active controller; angles [deg], returns the applied command [kPa].

@@ -33,12 +33,16 @@ def run_config(spec: RunSpec, layout: str, executor: str) -> RunConfig:
     """
     kind = spec.scenario.kind
     return RunConfig(
-        layout=layout, duration=spec.duration, mode=spec.controller, trajectory=kind,
+        layout=layout, duration=spec.duration,
+        mode="afsmc" if spec.controller == "afsmc_prev" else spec.controller, trajectory=kind,
         frequency=spec.scenario.frequency,
         amplitude_deg=spec.amplitude if kind == "sine" else 20.0,
         preset=spec.rig_preset, namespace="/pam_experiment", executor=executor,
         out="", plot=False, quiet=True,
-        set_params={"fake_hardware": {"seed": int(spec.seed)}})
+        set_params={"fake_hardware": {"seed": int(spec.seed)},
+                    # the same law as the offline run: Eq. 21 as printed for "afsmc"
+                    "afsmc_controller": {"afsmc.update_weights": (
+                        "previous" if spec.controller == "afsmc_prev" else "current")}})
 
 
 def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = None

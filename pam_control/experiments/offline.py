@@ -75,6 +75,7 @@ def build_controller(name: str, **overrides: Any) -> Any:
     factories = {
         "afsmc": make_afsmc,
         "smc": make_smc,
+        "afsmc_prev": lambda **kw: make_afsmc(update_weights="previous", **kw),
         "afsmc_dc": make_afsmc_dc,  # tuned: delay-compensated (not the paper's)
         "smc_dc": make_smc_dc,  # tuned: delay-compensated (not the paper's)
     }

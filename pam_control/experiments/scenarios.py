@@ -70,6 +70,8 @@ LATENCY_S = 0.0005
 CONTROLLERS: tuple[str, ...] = ("afsmc", "smc")
 """Controllers compared in the paper (Table 2 gains)."""
 TUNED_CONTROLLERS: dict[str, str] = {
+    "afsmc_prev": "AFSMC with Eq. 21 on W(s_k-1), the reading Eq. 36 holds for (the nodes' "
+                  "default)",
     "afsmc_dc": "tuned: delay-compensated AFSMC (Smith predictor, not the paper's)",
     "smc_dc": "tuned: delay-compensated SMC (Smith predictor, not the paper's)",
 }

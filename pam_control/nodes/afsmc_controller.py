@@ -109,6 +109,12 @@ PARAMS: tuple[ParamSpec, ...] = (
               "0 < alpha < 1 (Eq. 10, Table 2)", units="-", check=_alpha("afsmc.alpha")),
     ParamSpec("afsmc.phi", DEFAULT_PHI, "AFSMC adaptation rate phi (Eq. 21, Table 2)",
               units="-", range=(0.0, 100.0), check=_positive("afsmc.phi")),
+    ParamSpec("afsmc.update_weights", "previous", "Weights of the adaptive law: 'previous' = "
+              "W(s_(k-1)), the weights that produced the estimate, for which the Lyapunov "
+              "function of Eq. 29 provably does not increase (msg_docs/control_law.md "
+              "section 9); 'current' = Eq. 21 as printed, D_k = D_(k-1) - phi s_k W(s_k), "
+              "whose estimate drifts and diverged after 40-70 s in the real-time graph",
+              choices=("current", "previous")),
     ParamSpec("smc.k_sw", DEFAULT_K_SW, "SMC reaching-law gain K_sw (Eq. 13)", units="-",
               range=(0.0, 1000.0), check=_positive("smc.k_sw")),
     ParamSpec("smc.alpha", DEFAULT_ALPHA, "SMC sliding-surface coefficient, 0 < alpha < 1 "
@@ -131,10 +137,19 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("joint_limit", 1.0, "Protective stop when |theta| exceeds this (latched until "
               "~/reset); keep it inside the rig's end stops", units="rad",
               range=(0.01, math.pi)),
+    ParamSpec("tracking_error_limit", 0.35, "Protective stop when |y* - y| exceeds this "
+              "(a following-error limit: a runaway loop is stopped long before the joint "
+              "limit); 20 deg is above the 10-15 deg maximum errors the paper reports on its "
+              "rig", units="rad", range=(0.001, 2.0 * math.pi)),
     ParamSpec("saturation_stop", 1.0, "Protective stop when the command stays at the "
               "u_limit for this long without a break (the divergence criterion of the "
               "experiments: a diverging loop bangs between the limits inside the joint "
               "limit); 0 = off", units="s", range=(0.0, 60.0)),
+    ParamSpec("resync_tolerance", 0.0005, "A sample whose interval to the previous one "
+              "differs from sample_period by more than this (late timer tick, missed sample) "
+              "puts the law's history back on the 5 ms grid before the step: y(t_k - T) is "
+              "interpolated from the samples (the law assumes exactly T between them)",
+              units="s", range=(0.0, 0.1)),
     ParamSpec("max_sample_gap", 0.0075, "Stamp gap above which samples count as missed: "
               "floor(gap/T - 0.5) of them", units="s", range=(0.0005, 1.0)),
     ParamSpec("restart_gap", 0.02, "Stamp gap after which the controller restarts (reset): "
@@ -177,7 +192,7 @@ def build_core(values: dict[str, Any]) -> JointController:
     return JointController(
         values["mode"],
         afsmc={**model, "k_sw": values["afsmc.k_sw"], "alpha": values["afsmc.alpha"],
-               "phi": values["afsmc.phi"]},
+               "phi": values["afsmc.phi"], "update_weights": values["afsmc.update_weights"]},
         smc={**model, "k_sw": values["smc.k_sw"], "alpha": values["smc.alpha"]},
         pid={"kp": values["pid.kp"], "ki": values["pid.ki"], "kd": values["pid.kd"],
              "derivative_tau": values["pid.derivative_tau"], "u_min": -u_kpa, "u_max": u_kpa},
@@ -285,12 +300,14 @@ class AfsmcController(Node):
 
         # Loop record and statistics.
         self._last_stamp_ns: int | None = None
+        # the last two accepted samples (t [ns], y [deg]), for resynchronisation
+        self._hist: tuple[tuple[int, float] | None, tuple[int, float] | None] = (None, None)
         self._last_abs_theta = math.nan
         self._stopped = False
         self._sat_run = 0
         self._stop_theta = math.nan
         self.counters: dict[str, int] = dict.fromkeys((
-            "samples", "commands", "missed_samples", "restarts", "out_of_order",
+            "samples", "commands", "missed_samples", "restarts", "resyncs", "out_of_order",
             "wrong_joint", "nonfinite", "no_reference", "reference_stale", "reference_early",
             "reference_rejected", "references", "saturated", "protective_stop_samples"), 0)
         self._reported: dict[str, int] = dict(self.counters)
@@ -351,10 +368,12 @@ class AfsmcController(Node):
     def _apply_limits(self, values: dict[str, Any]) -> None:
         self._joint_limit = values["joint_limit"]
         self._max_gap_ns = round(values["max_sample_gap"] * 1e9)
+        self._resync_tol_ns = round(values["resync_tolerance"] * 1e9)
         self._restart_gap_ns = round(values["restart_gap"] * 1e9)
         self._u_limit_kpa = values["u_limit"] * KPA_PER_PA
         self._sat_threshold = self._u_limit_kpa * (1.0 - 1e-9)
         self._sat_stop_n = round(values["saturation_stop"] / values["sample_period"])
+        self._e_limit_deg = values["tracking_error_limit"] * DEG_PER_RAD
 
     def _on_params(self, changed: dict[str, Any]) -> None:
         values = self.params.values
@@ -390,6 +409,7 @@ class AfsmcController(Node):
         y_rad = position[idx]
         counters = self.counters
         last = self._last_stamp_ns
+        off_grid = False
         if last is not None:
             gap = t_ns - last
             if gap <= 0:
@@ -398,9 +418,12 @@ class AfsmcController(Node):
             if gap > self._max_gap_ns:
                 period = self._period_ns
                 counters["missed_samples"] += max(0, (2 * gap - period) // (2 * period))
-                if gap > self._restart_gap_ns:
-                    self._core.reset()
-                    counters["restarts"] += 1
+            if gap > self._restart_gap_ns:
+                self._core.reset()
+                self._hist = (None, None)
+                counters["restarts"] += 1
+            else:
+                off_grid = abs(gap - self._period_ns) > self._resync_tol_ns
         self._last_stamp_ns = t_ns
         counters["samples"] += 1
         if not math.isfinite(y_rad):
@@ -429,11 +452,15 @@ class AfsmcController(Node):
         elif self._warned:
             self._warned.discard("no_reference")
             self._warned.discard("reference_stale")
+        y_deg = y_rad * DEG_PER_RAD
+        if off_grid and self._hist[1] is not None:
+            self._resync(t_ns, y_deg)
         try:
-            u_kpa = self._core.step(y_rad * DEG_PER_RAD, y_now, y_next)
+            u_kpa = self._core.step(y_deg, y_now, y_next)
         except NonFiniteMeasurementError as exc:
             self._nonfinite(str(exc))
             return
+        self._hist = (self._hist[1], (t_ns, y_deg))
         cmd = self._cmd
         cmd.header.stamp = stamp
         cmd.fluid_pressure = u_kpa * PA_PER_KPA
@@ -442,6 +469,10 @@ class AfsmcController(Node):
         self._cost_cmd.add(time.perf_counter_ns() - t_enter)
         # --- after the command: statistics and state
         latency = t_pub - t_ns
+        if abs(y_now - y_deg) > self._e_limit_deg:
+            self._latch_stop(y_rad, f"protective stop: tracking error {y_now - y_deg:.2f} deg "
+                             f"beyond tracking_error_limit {self._e_limit_deg:.2f} deg; "
+                             "commanding dP = 0 until ~/reset")
         self._latency.add(latency)
         counters["commands"] += 1
         if u_kpa >= self._sat_threshold or u_kpa <= -self._sat_threshold:
@@ -503,6 +534,21 @@ class AfsmcController(Node):
             d[8] = MODE_INDEX_STOPPED
             self._state_pub.publish(self._state_msg)
 
+    def _resync(self, t_ns: int, y_deg: float) -> None:
+        """Give the core y(t_k - T) and e(t_k - T) on the nominal grid (linear interpolation)."""
+        t_grid = t_ns - self._period_ns
+        older, (t2, y2) = self._hist
+        if t_grid >= t2:
+            y_grid = y2 + (y_deg - y2) * (t_grid - t2) / (t_ns - t2)
+        elif older is not None and t_grid >= older[0]:
+            t1, y1 = older
+            y_grid = y1 + (y2 - y1) * (t_grid - t1) / (t2 - t1)
+        else:
+            y_grid = y2
+        r_grid = self._windows.lookup(t_grid, t_ns)[0]
+        self._core.resync(y_grid, r_grid - y_grid)
+        self.counters["resyncs"] += 1
+
     def _latch_stop(self, y_rad: float, message: str) -> None:
         """Latch the protective stop (from the next sample on ΔP = 0) and report why."""
         self._stopped = True
@@ -549,6 +595,7 @@ class AfsmcController(Node):
             return response
         self._stopped = False
         self._core.reset()
+        self._hist = (None, None)
         self.diagnostics.clear_last_fault()
         response.success = True
         response.message = (f"protective stop cleared at |theta| = {theta:.4f} rad; "

@@ -161,7 +161,7 @@ class Recorder:
 
         from pam_control.nodes.common import QOS_STREAM, steady_clock
 
-        self.rows: list[list[float]] = []
+        self.rows: list[tuple[float, ...]] = []
         self.true_theta: list[tuple[float, float]] = []
         self._quiet = quiet
         self._node = node
@@ -174,7 +174,9 @@ class Recorder:
         self.started = time.monotonic()
 
     def _on_state(self, msg: Any) -> None:
-        self.rows.append(list(msg.data[: len(STATE_FIELDS)]))
+        # tuples of floats: the cyclic GC stops tracking them, so long runs do not make every
+        # full collection (a pause on the control loop's thread) longer
+        self.rows.append(tuple(msg.data[: len(STATE_FIELDS)]))
 
     def _on_true(self, msg: Any) -> None:
         if msg.position:

@@ -46,6 +46,8 @@ NODE_CLASSES = {
     "afsmc_controller": ("pam_control.nodes.afsmc_controller", "AfsmcController"),
 }
 LIFECYCLE_NODES = ("valve_driver", "angle_sensor")
+#: Seconds the graph runs before the reference starts (see Graph.start).
+WARM_UP_S = 1.5
 #: Set in the children's environment: they die with bringup (see nodes.common.run_node).
 PARENT_PID_ENV = "PAM_PARENT_PID"
 STATE_FIELDS = ("t", "y_ref", "y", "e", "s", "p_hat", "u", "latency", "mode")
@@ -345,6 +347,10 @@ class Graph:
             dead = [n for n, c in self.children.items() if c.poll() is not None]
             raise RuntimeError("the controller and reference generator did not connect within "
                                f"{timeout:.0f} s" + (f" (exited: {dead})" if dead else ""))
+        # Warm-up before the reference starts: the first /diagnostics cycle of every node (1 Hz
+        # timers, all in phase) pays one-off costs (type support, first publish) that stalled
+        # the loop by ~10 ms at t ~ 1 s when it fell inside the run.
+        self.spin_for(WARM_UP_S)
         self.recorder = Recorder(self.node, self.cfg.quiet)
         if not call_trigger(self.node, self.executor, "reference_generator/start"):
             raise RuntimeError("reference_generator/start failed")

@@ -161,9 +161,10 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
 
 
 def test_two_joints_in_two_namespaces_do_not_hear_each_other(graph_env: Any) -> None:
+    """Different references per joint; each angle follows its own, never the other's."""
     left = graph_env(namespace="/left_knee", mode="smc", trajectory="sine", frequency=0.5,
                      amplitude_deg=10.0)
-    right = graph_env(namespace="/right_knee", mode="smc", trajectory="sine", frequency=0.5,
+    right = graph_env(namespace="/right_knee", mode="smc", trajectory="sine", frequency=0.8,
                       amplitude_deg=25.0)
     left.start()
     right.start()
@@ -172,11 +173,17 @@ def test_two_joints_in_two_namespaces_do_not_hear_each_other(graph_env: Any) -> 
     for ns in ("/left_knee", "/right_knee"):
         assert node.count_publishers(f"{ns}/pressure_command") == 1
         assert node.count_publishers(f"{ns}/joint_states") == 1
-    for graph, amplitude in ((left, 10.0), (right, 25.0)):
-        rows = np.asarray(graph.recorder.rows, dtype=float)
-        assert np.max(np.abs(rows[:, 1])) * DEG_PER_RAD == pytest.approx(amplitude, rel=0.05)
-        theta = np.array([th for _, th in graph.recorder.true_theta[-200:]]) * DEG_PER_RAD
-        assert np.max(np.abs(theta)) == pytest.approx(amplitude, abs=1.5)
+    rows = {}
+    for name, g in (("left", left), ("right", right)):
+        data = np.asarray(g.recorder.rows, dtype=float)
+        rows[name] = np.column_stack([data[:, 0], data[:, 1:3] * DEG_PER_RAD])  # t, y*, y
+    for name, amplitude in (("left", 10.0), ("right", 25.0)):
+        own = rows[name]
+        assert np.max(np.abs(own[:, 1])) == pytest.approx(amplitude, rel=0.05)
+        # the median is robust to a transient after a stall of the (shared, loaded) machine
+        assert np.median(np.abs(own[:, 1] - own[:, 2])) < 1.0  # own angle follows own ref
+    other_ref = np.interp(rows["left"][:, 0], rows["right"][:, 0], rows["right"][:, 1])
+    assert np.median(np.abs(other_ref - rows["left"][:, 2])) > 3.0  # not the other's
 
 
 def test_experiments_graph_mode_reports_the_timing_cost(tmp_path: Any) -> None:

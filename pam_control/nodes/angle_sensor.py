@@ -36,6 +36,7 @@ from pam_control.nodes.common import (
     ReleasingLifecycleNode,
     Throttle,
     can_config,
+    can_config_error,
     can_param_specs,
     open_can_bus,
     run_node,
@@ -96,11 +97,7 @@ def _cross_check(v: dict[str, Any]) -> str | None:
     top = (1 << v["can.adc_bits"]) - 1
     if not v["calibration.min_counts"] < v["calibration.max_counts"] <= top:
         return f"need calibration.min_counts < calibration.max_counts <= {top} (can.adc_bits)"
-    try:
-        can_config(v, heartbeat_timeout_s=v["heartbeat_timeout"])
-    except ValueError as exc:
-        return str(exc)
-    return None
+    return can_config_error(v, heartbeat_timeout_s=v["heartbeat_timeout"])
 
 
 class AngleSensor(ReleasingLifecycleNode):

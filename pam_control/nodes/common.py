@@ -595,6 +595,15 @@ def can_config(values: dict[str, Any], **extra: Any) -> CanConfig:
     return CanConfig.from_dict(fields)
 
 
+def can_config_error(values: dict[str, Any], **extra: Any) -> str | None:
+    """Return why the node's ``can.*`` values do not make a valid CanConfig, or ``None``."""
+    try:
+        can_config(values, **extra)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
 def open_can_bus(values: dict[str, Any], receive_ids: Sequence[int] = ()) -> can.BusABC:
     """Open the bus named by a node's ``can.interface``/``can.channel``/``can.bitrate``.
 

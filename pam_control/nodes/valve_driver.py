@@ -38,6 +38,7 @@ from pam_control.nodes.common import (
     ReleasingLifecycleNode,
     Throttle,
     can_config,
+    can_config_error,
     can_param_specs,
     open_can_bus,
     run_node,
@@ -88,11 +89,7 @@ def _cross_check(v: dict[str, Any]) -> str | None:
                 "safe state 100 ms after the driver stops writing")
     if v["p_max"] > 32767 * v["can.pressure_pa_per_count"]:
         return f"p_max {v['p_max']} Pa is not encodable with can.pressure_pa_per_count"
-    try:
-        can_config(v, heartbeat_timeout_s=v["heartbeat_timeout"])
-    except ValueError as exc:
-        return str(exc)
-    return None
+    return can_config_error(v, heartbeat_timeout_s=v["heartbeat_timeout"])
 
 
 class ValveDriver(ReleasingLifecycleNode):

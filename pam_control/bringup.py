@@ -167,7 +167,6 @@ class Recorder:
         self.true_theta: list[tuple[float, float]] = []
         self._quiet = quiet
         self._node = node
-        self._t_print = time.monotonic()
         node.create_subscription(Float64MultiArray, "afsmc_controller/state", self._on_state,
                                  QOS_STREAM)
         node.create_subscription(JointState, "fake_hardware/true_state", self._on_true,

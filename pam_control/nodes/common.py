@@ -218,13 +218,6 @@ class ParameterTable:
         if changed and self._declared and self._on_change is not None:
             self._on_change(changed)
 
-    def describe(self) -> list[str]:
-        """One line per parameter, for ``--help``."""
-        lines = []
-        for spec in self.specs.values():
-            extra = f" range {list(spec.range)}" if spec.range else ""
-            lines.append(f"  {spec.name} = {spec.default!r}{extra}: {spec.description}")
-        return lines
 
 
 def _coerce_array(spec: ParamSpec, value: Any) -> Any:
@@ -480,10 +473,6 @@ def _is_startup_error(exc: BaseException) -> bool:
     bus = sys.modules.get("pam_control.canbus.bus")  # only set if a node opened a bus
     return bus is not None and isinstance(exc, bus.CanBusError)
 
-
-def monotonic_ns() -> int:
-    """Steady time in ns, the same timebase as the STEADY ROS clock."""
-    return time.monotonic_ns()
 
 
 class Throttle:

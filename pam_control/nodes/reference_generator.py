@@ -175,6 +175,16 @@ def decode_external(msg: JointTrajectory, joint_name: str, now_ns: int) -> tuple
     return SampledTrajectory(times, pos), start
 
 
+def _answer(action: Any, response: Trigger.Response) -> Trigger.Response:
+    """Run ``action() -> message`` for a Trigger service; a ValueError is the refusal reason."""
+    try:
+        response.message = action()
+        response.success = True
+    except ValueError as exc:
+        response.success, response.message = False, str(exc)
+    return response
+
+
 class ReferenceGenerator(Node):
     """Publishes reference windows; ``~/start``, ``~/stop``; external ``trajectory`` input.
 
@@ -299,21 +309,11 @@ class ReferenceGenerator(Node):
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        try:
-            response.message = self.start()
-            response.success = True
-        except ValueError as exc:
-            response.success, response.message = False, str(exc)
-        return response
+        return _answer(self.start, response)
 
     def _on_stop(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
-        try:
-            response.message = self.stop()
-            response.success = True
-        except ValueError as exc:
-            response.success, response.message = False, str(exc)
-        return response
+        return _answer(self.stop, response)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:

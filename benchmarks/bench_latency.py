@@ -40,7 +40,7 @@ def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[fl
     from rclpy.node import Node
     from sensor_msgs.msg import FluidPressure, JointState
 
-    from pam_control.nodes.common import QOS_CONTROL, steady_clock
+    from pam_control.nodes.qos import QOS_CONTROL, steady_clock
 
     nodes = []
     if "sensor" in roles:
@@ -85,7 +85,7 @@ def run_bare(layout: str, duration: float, executor_kind: str) -> dict:
     import rclpy
     from rclpy.context import Context
 
-    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.runtime import make_executor
 
     context = Context()
     rclpy.init(context=context)
@@ -138,7 +138,7 @@ def child_controller(executor_kind: str) -> None:
     """Run the relay's middle node in a process of its own (processes layout)."""
     import rclpy
 
-    from pam_control.nodes.common import make_executor, spin_while_ok
+    from pam_control.nodes.runtime import make_executor, spin_while_ok
 
     rclpy.init()
     context = rclpy.get_default_context()

@@ -48,7 +48,7 @@ NODE_CLASSES = {
 LIFECYCLE_NODES = ("valve_driver", "angle_sensor")
 #: Seconds the graph runs before the reference starts (see Graph.start).
 WARM_UP_S = 1.5
-#: Set in the children's environment: they die with bringup (see nodes.common.run_node).
+#: Set in the children's environment: they die with bringup (see nodes.runtime.run_node).
 PARENT_PID_ENV = "PAM_PARENT_PID"
 STATE_FIELDS = ("t", "y_ref", "y", "e", "s", "p_hat", "u", "latency", "mode")
 DEFAULT_OUT = "out/bringup"
@@ -56,7 +56,7 @@ DEFAULT_OUT = "out/bringup"
 
 def node_params_file(name: str) -> Path:
     """Return ``config/<name>.yaml`` (source tree or installed share)."""
-    from pam_control.nodes.common import config_dir
+    from pam_control.nodes.params import config_dir
 
     return config_dir() / f"{name}.yaml"
 
@@ -161,7 +161,7 @@ class Recorder:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        from pam_control.nodes.common import QOS_STREAM, steady_clock
+        from pam_control.nodes.qos import QOS_STREAM, steady_clock
 
         self.rows: list[tuple[float, ...]] = []
         self.true_theta: list[tuple[float, float]] = []
@@ -401,7 +401,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
     import rclpy
     from rclpy.context import Context
 
-    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.runtime import make_executor
 
     context = Context()
     rclpy.init(context=context, args=["bringup"])

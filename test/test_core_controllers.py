@@ -17,6 +17,7 @@ from pam_control.core.controllers import (
     make_afsmc,
     make_smc,
 )
+from pam_control.core.registry import build_joint_controller
 
 T = 0.005
 K_SW, ALPHA, PHI = 0.5, 0.1, 0.04
@@ -287,12 +288,12 @@ def test_invalid_pid_parameters(kwargs: dict, name: str) -> None:
 
 def test_invalid_joint_parameters() -> None:
     with pytest.raises(ValueError, match="mode"):
-        JointController("lqr")
-    with pytest.raises(ValueError, match="dt"):
-        JointController(afsmc={"dt": 0.01})
-    with pytest.raises(ValueError, match="alpha"):
-        JointController(smc={"alpha": 2.0})
-    jc = JointController()
+        build_joint_controller("lqr")
+    with pytest.raises(ValueError, match="smc: alpha"):
+        build_joint_controller(values={"smc.alpha": 2.0})
+    with pytest.raises(ValueError, match="at least one"):
+        JointController({}, "afsmc")
+    jc = build_joint_controller()
     with pytest.raises(ValueError, match="mode"):
         jc.set_mode("AFSMC ")
 
@@ -305,7 +306,7 @@ def _snapshot(c) -> tuple:
 
 @pytest.mark.parametrize(
     "factory",
-    [make_afsmc, make_smc, lambda: PidController(kp=2.0, ki=20.0, kd=0.05), JointController],
+    [make_afsmc, make_smc, lambda: PidController(kp=2.0, ki=20.0, kd=0.05), build_joint_controller],
     ids=["afsmc", "smc", "pid", "joint"],
 )
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -340,7 +341,7 @@ def test_huge_finite_measurement_is_safe() -> None:
 # --------------------------------------------------------------- reset
 @pytest.mark.parametrize(
     "factory",
-    [make_afsmc, make_smc, lambda: PidController(kp=2.0, ki=20.0, kd=0.05), JointController],
+    [make_afsmc, make_smc, lambda: PidController(kp=2.0, ki=20.0, kd=0.05), build_joint_controller],
     ids=["afsmc", "smc", "pid", "joint"],
 )
 def test_reset_restores_initial_state(factory) -> None:
@@ -394,7 +395,7 @@ def test_pid_anti_windup(anti_windup: str) -> None:
 
 
 def test_pid_closed_loop_default_gains_track_with_disturbance() -> None:
-    jc = JointController("pid")
+    jc = build_joint_controller("pid")
     res = run(jc.active, lambda k: 10.0, 3000, p=0.3)
     assert abs(res["e"][-1]) < 1e-9
     assert math.isnan(jc.state()["s"]) and jc.state()["p_hat"] == 0.0
@@ -414,7 +415,7 @@ SWITCHES = [
 @pytest.mark.parametrize(("first", "second"), SWITCHES)
 def test_bumpless_switch(first: str, second: str) -> None:
     p = 0.5  # p/b1 ~ 40 kPa: the jump a naive switch would make
-    jc = JointController(first)
+    jc = build_joint_controller(first)
     plant = ArxPlant()
     us = []
     for k in range(1200):
@@ -439,7 +440,7 @@ def test_naive_switch_would_jump() -> None:
     # Reference for the bound above: the SMC taking over from a converged AFSMC without the
     # hand-over bias jumps by p/b1.
     p = 0.5
-    jc = JointController("afsmc")
+    jc = build_joint_controller("afsmc")
     plant = ArxPlant()
     for k in range(800):
         plant.step(jc.step(plant.y, mixed_sine(k), mixed_sine(k + 1)), p)
@@ -452,7 +453,7 @@ def test_naive_switch_would_jump() -> None:
 
 
 def test_joint_state_and_noop_switch() -> None:
-    jc = JointController()
+    jc = build_joint_controller()
     assert jc.mode == "afsmc"
     jc.set_mode("smc")  # before any step: plain reset, no hand-over
     jc.set_mode("smc")
@@ -481,10 +482,8 @@ def test_resync_puts_the_history_on_the_grid_in_closed_form() -> None:
 
 @pytest.mark.parametrize("mode", ["afsmc", "smc", "pid"])
 def test_resync_with_the_on_grid_values_changes_nothing(mode: str) -> None:
-    from pam_control.core.controllers import JointController
-
     ref = [5.0 * math.sin(0.02 * k) for k in range(80)]
-    plain, synced = JointController(mode), JointController(mode)
+    plain, synced = build_joint_controller(mode), build_joint_controller(mode)
     y_hist: list[float] = []
     for k in range(60):
         y = 0.9 * ref[k]

@@ -36,7 +36,7 @@ T_SETTLE = 2.0  # the sine starts at rest on the reference: 2 s covers the start
 @pytest.fixture
 def graph_env(ros_context: Any) -> Iterator[Any]:
     """Build graphs on one context and executor; every graph is closed at teardown."""
-    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.runtime import make_executor
 
     executor = make_executor("events", ros_context)
     graphs: list[Graph] = []

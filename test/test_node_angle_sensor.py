@@ -41,7 +41,7 @@ class Bench:
         from sensor_msgs.msg import JointState
 
         from pam_control.nodes.angle_sensor import AngleSensor
-        from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
+        from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
 
         channel = f"as-{uuid.uuid4().hex[:8]}"
         self.interface = interface

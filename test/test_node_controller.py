@@ -60,7 +60,7 @@ class Rig:
         from trajectory_msgs.msg import JointTrajectory
 
         from pam_control.nodes.afsmc_controller import AfsmcController
-        from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
+        from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
 
         self.JointState = JointState
         self.node = AfsmcController(
@@ -145,9 +145,10 @@ def rig(ros_context):
 
 def reference_model(rig: Rig):
     """Return a local core and window store fed like the node (the expected values)."""
-    from pam_control.nodes.afsmc_controller import build_core
+    from pam_control.core.registry import build_joint_controller
 
-    return build_core(dict(rig.node.params.values)), WindowStore(depth=3)
+    values = dict(rig.node.params.values)
+    return build_joint_controller(values["mode"], values), WindowStore(depth=3)
 
 
 class ArxPlant:
@@ -167,11 +168,12 @@ class ArxPlant:
         self.u_prev = u
 
 
-def run_samples(rig: Rig, core, store, k0: int, k1: int, theta=lambda k: 0.01 * k % 0.2,
+def run_samples(rig: Rig, core, store, k0: int, k1: int,
+                theta=lambda k: 0.1 * math.sin(0.05 * k),
                 plant: ArxPlant | None = None):
     """Send samples k0..k1-1 at origin + k T + 1.3 ms; compare with the local core."""
+    from pam_control.core.reference_window import window_from_trajectory
     from pam_control.core.units import DEG_PER_RAD
-    from pam_control.nodes.afsmc_controller import decode_window
 
     got = []
     for k in range(k0, k1):
@@ -179,7 +181,7 @@ def run_samples(rig: Rig, core, store, k0: int, k1: int, theta=lambda k: 0.01 * 
             t0 = rig.origin + k * T_NS
             msg = sine_window(t0, rig.origin)
             rig.send_reference(t0, msg)
-            store.add(decode_window(msg, JOINT))
+            store.add(window_from_trajectory(msg, JOINT))
         t_k = rig.origin + k * T_NS + 1_300_000
         y = plant.theta(k) if plant is not None else theta(k)
         y_now, y_next, _ = store.lookup(t_k, t_k + T_NS)
@@ -229,9 +231,7 @@ def test_mode_switch_and_gain_change_are_bumpless(rig: Rig) -> None:
     assert res.successful, res.reason
     assert rig.node.core.controllers["smc"].k_sw == 0.8
     core2, _ = reference_model(rig)
-    from pam_control.nodes.afsmc_controller import carry_over
-
-    carry_over(core, core2)
+    core2.adopt(core.record)  # the public hand-over the node uses for a gain change
     more = run_samples(rig, core2, store, 310, 314, plant=plant)
     assert abs(more[0] - after[-1]) <= 2.0 * step
 
@@ -250,27 +250,53 @@ def test_alpha_out_of_range_refused_with_reason(rig: Rig) -> None:
     assert not res.successful and "sample_period" in res.reason
 
 
-def test_protective_stop_latches_until_reset(rig: Rig) -> None:
-    core, store = reference_model(rig)
-    run_samples(rig, core, store, 0, 8)
-    rig.send_reference(0, sine_window(rig.origin + 8 * T_NS, rig.origin))
-    t = rig.origin + 8 * T_NS + 1_300_000
-    assert rig.sample(t, 1.2) == 0.0  # beyond joint_limit = 1.0 rad
-    assert rig.node.protective_stop
-    assert rig.sample(t + T_NS, 0.1) == 0.0  # latched, back inside
-    assert rig.states[-1].data[8] == -1.0
-    assert spin_until(rig.executor, lambda: any(
-        d.level == bytes([2]) and "protective stop" in d.message for d in rig.diags), 2.0)
-    rig.sample(t + 2 * T_NS, -1.05)
-    res = rig.call_reset()
-    assert not res.success and "beyond joint_limit" in res.message
-    assert rig.node.protective_stop
-    rig.sample(t + 3 * T_NS, 0.05)
-    res = rig.call_reset()
-    assert res.success, res.message
-    assert not rig.node.protective_stop
-    u = rig.sample(t + 4 * T_NS, 0.05)
-    assert u != 0.0
+def _stop_step(node) -> float:
+    """|dP| decrease per sample of the stop ramp [Pa]: stop_speed / DC gain x T."""
+    from pam_control.core.supervisor import supervisor_config
+
+    values = node.params.values
+    return supervisor_config(values).stop_rate * values["sample_period"]
+
+
+def _assert_ramp(us: list[float], u_from: float, step: float) -> None:
+    """Check that the stop ramps |dP| down by ``step`` per sample from ``u_from`` to 0."""
+    expected = abs(u_from)
+    for u in us:
+        expected = max(0.0, expected - step)
+        assert abs(u) == pytest.approx(expected, abs=1e-6)
+        assert u * u_from >= 0.0  # never through zero to the other side
+
+
+def test_protective_stop_latches_until_reset(ros_context) -> None:
+    r = Rig(ros_context, [("max_joint_speed", 1000.0)])  # isolate the joint-limit criterion
+    try:
+        core, store = reference_model(r)
+        got = run_samples(r, core, store, 0, 8)
+        r.send_reference(0, sine_window(r.origin + 8 * T_NS, r.origin))
+        t = r.origin + 8 * T_NS + 1_300_000
+        step = _stop_step(r.node)
+        assert 100.0 < step < 1000.0  # 0.5 rad/s over 0.595 deg/kPa: ~241 Pa per 5 ms
+        us = [r.sample(t, 1.2)]  # beyond joint_limit = 1.0 rad
+        assert r.node.protective_stop
+        us.append(r.sample(t + T_NS, 0.1))  # latched, back inside
+        _assert_ramp(us, got[-1], step)
+        assert spin_until(r.executor, lambda: r.states[-1].data[8] == -1.0, 2.0)
+        assert spin_until(r.executor, lambda: any(
+            d.level == bytes([2]) and "protective stop" in d.message
+            and "joint_limit" in d.message for d in r.diags), 2.0)
+        r.sample(t + 2 * T_NS, -1.05)
+        res = r.call_reset()
+        assert not res.success and "beyond joint_limit" in res.message
+        assert r.node.protective_stop
+        r.sample(t + 3 * T_NS, 0.05)
+        res = r.call_reset()
+        assert res.success, res.message
+        assert not r.node.protective_stop
+        u = r.sample(t + 4 * T_NS, 0.05)
+        assert spin_until(r.executor, lambda: r.states[-1].data[8] == 0.0, 2.0)  # afsmc again
+        assert abs(u - us[-1]) < 5000.0  # re-entry hands over from the ramp: no jump
+    finally:
+        r.close()
 
 
 def test_sustained_saturation_latches_the_protective_stop(ros_context) -> None:
@@ -280,10 +306,10 @@ def test_sustained_saturation_latches_the_protective_stop(ros_context) -> None:
     try:
         r.send_reference(r.origin)
         t = r.origin + 1_000_000
-        u = [r.sample(t + k * T_NS, 0.8) for k in range(4)]  # 0.8 rad off a 0.3 rad sine
-        assert all(abs(x) == pytest.approx(200e3) for x in u), u
+        u = [r.sample(t + k * T_NS, 0.8) for k in range(5)]  # 0.8 rad off a 0.3 rad sine
+        assert all(abs(x) == pytest.approx(200e3) for x in u[:3]), u
         assert r.node.protective_stop
-        assert r.sample(t + 4 * T_NS, 0.8) == 0.0  # latched: dP = 0
+        _assert_ramp(u[3:], u[2], _stop_step(r.node))  # the 4th saturated sample latched
         assert spin_until(r.executor, lambda: any(
             "saturated" in d.message for d in r.diags), 2.0)
         res = r.call_reset()  # within the joint limit: reset is allowed
@@ -335,16 +361,18 @@ def test_missed_samples_and_order(rig: Rig) -> None:
     assert values["missed_samples"] == 8 and "latency_p99_ms" in values
 
 
-def test_tracking_error_limit_latches_the_protective_stop(ros_context) -> None:
-    r = Rig(ros_context, [("tracking_error_limit", 0.2), ("saturation_stop", 0.0)])
+def test_tracking_error_limit_latches_before_the_command_goes_out(ros_context) -> None:
+    r = Rig(ros_context, [("tracking_error_limit", 0.2), ("saturation_stop", 0.0),
+                          ("max_joint_speed", 1000.0)])
     try:
         r.send_reference(r.origin)
         t = r.origin + 1_000_000
-        r.sample(t, 0.05)  # close to the 0.3 rad sine: fine
+        u0 = r.sample(t, 0.05)  # close to the 0.3 rad sine: fine
         assert not r.node.protective_stop
-        r.sample(t + T_NS, 0.6)  # 0.6 rad off the reference near 0: beyond 0.2 rad
+        u1 = r.sample(t + T_NS, 0.6)  # 0.6 rad off the reference near 0: beyond 0.2 rad
         assert r.node.protective_stop
-        assert r.sample(t + 2 * T_NS, 0.6) == 0.0
+        # the law's command for this sample never went out: the stop ramps from u0
+        _assert_ramp([u1, r.sample(t + 2 * T_NS, 0.6)], u0, _stop_step(r.node))
         assert spin_until(r.executor, lambda: any(
             "tracking error" in d.message for d in r.diags), 2.0)
     finally:

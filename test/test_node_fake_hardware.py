@@ -38,7 +38,7 @@ def graph(ros_context: Any) -> Iterator[Any]:
 
 
 def _executor(kind: str, context: Any, nodes: list[Any]) -> Any:
-    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.runtime import make_executor
 
     executor = make_executor(kind, context)
     for node in nodes:
@@ -50,8 +50,8 @@ def test_true_state_layout_and_runtime_load(graph: Any) -> None:
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
-    from pam_control.nodes.common import QOS_STREAM
     from pam_control.nodes.fake_hardware import FakeHardware
+    from pam_control.nodes.qos import QOS_STREAM
 
     fake = graph(FakeHardware)
     states: list[Any] = []
@@ -110,8 +110,8 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     from sensor_msgs.msg import FluidPressure, JointState
 
     from pam_control.nodes.angle_sensor import AngleSensor
-    from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
     from pam_control.nodes.fake_hardware import FakeHardware
+    from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
     from pam_control.nodes.valve_driver import ValveDriver
 
     fake = graph(FakeHardware)

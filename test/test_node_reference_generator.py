@@ -24,7 +24,7 @@ class Harness:
         from std_srvs.srv import Trigger
         from trajectory_msgs.msg import JointTrajectory
 
-        from pam_control.nodes.common import QOS_LATCHED, QOS_STREAM
+        from pam_control.nodes.qos import QOS_LATCHED, QOS_STREAM
         from pam_control.nodes.reference_generator import ReferenceGenerator
 
         self.node = ReferenceGenerator(
@@ -71,7 +71,7 @@ class Harness:
 
 
 def window_arrays(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    from pam_control.nodes.common import stamp_to_ns
+    from pam_control.nodes.qos import stamp_to_ns
 
     t0 = stamp_to_ns(msg.header.stamp)
     tfs = np.array([p.time_from_start.sec * 10**9 + p.time_from_start.nanosec

@@ -46,7 +46,7 @@ class Rig:
         from rclpy.parameter import Parameter
         from sensor_msgs.msg import FluidPressure, JointState
 
-        from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
+        from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
         from pam_control.nodes.valve_driver import ValveDriver
 
         self.module_bus = open_bus(interface, channel)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -36,10 +37,6 @@ DEFAULT_BUMPLESS_TAU: float = 0.25
 DEFAULT_PID_GAINS: dict[str, float] = {"kp": 2.0, "ki": 20.0, "kd": 0.06, "derivative_tau": 0.01}
 """PID baseline defaults for the Table 1 plant: kp [kPa/deg], ki [kPa/(deg s)], kd [kPa s/deg],
 derivative filter time constant [s]."""
-
-MODES: tuple[str, ...] = ("afsmc", "smc", "pid")
-"""Controller modes of :class:`JointController`."""
-
 
 class NonFiniteMeasurementError(ValueError):
     """A measurement or reference given to ``step`` was NaN or infinite.
@@ -770,59 +767,68 @@ def _nonnegative(name: str, value: float) -> float:
 
 
 Controller = SlidingModeController | PidController
+"""The built-in controllers; any object with the same methods can be a mode (registry)."""
+
+
+@dataclass(frozen=True)
+class LoopRecord:
+    r"""What a controller hands to its successor: the loop's recent past (model units).
+
+    Attributes
+    ----------
+    y_past : tuple of float
+        Last measured outputs, newest first :math:`(y_{k-1}, y_{k-2}, \dots)` [deg].
+    u_past : tuple of float
+        Last *applied* commands, newest first :math:`(u_{k-1}, \dots)` [kPa].
+    e_prev : float
+        Last tracking error :math:`e_{k-1}` [deg].
+    """
+
+    y_past: tuple[float, ...] = ()
+    u_past: tuple[float, ...] = ()
+    e_prev: float = 0.0
+
+    @property
+    def empty(self) -> bool:
+        """Whether there is no past to hand over (before the first step)."""
+        return not self.y_past or not self.u_past
 
 
 class JointController:
-    """The joint's controller with bumpless switching between AFSMC, SMC and PID.
+    """The joint's active controller with bumpless switching between modes.
 
-    All three controllers are built at construction; only the active one is stepped. The
-    loop record (last measured outputs, error and applied commands) is kept here, and on
-    :meth:`set_mode` the newly active controller takes it over with ``handover`` so that
-    its first command continues from the last applied one.
+    Holds one controller per mode (built by :mod:`pam_control.core.registry`), steps only the
+    active one and keeps the loop record (last measured outputs, error and applied commands).
+    On :meth:`set_mode` and :meth:`replace` the newly active controller takes the record over
+    with ``handover`` so that its first command continues from the last applied one.
 
     Parameters
     ----------
-    mode : {"afsmc", "smc", "pid"}
-        Initially active controller.
-    afsmc, smc : dict, optional
-        Keyword arguments for :func:`make_afsmc` / :func:`make_smc`.
-    pid : dict, optional
-        Keyword arguments for :class:`PidController`, merged over :data:`DEFAULT_PID_GAINS`.
-    dt : float
-        Sample time [s], passed to every controller (do not repeat it in the dicts).
+    controllers : mapping of str to controller
+        Mode name -> controller (``step``, ``reset``, ``handover``, ``resync``, ``e``, ``s``,
+        ``p_hat``, ``u``).
+    mode : str
+        Initially active mode.
 
     Raises
     ------
     ValueError
-        For an unknown mode or invalid controller parameters.
+        For an unknown mode or an empty mapping.
     """
 
-    def __init__(
-        self,
-        mode: str = "afsmc",
-        *,
-        afsmc: Mapping[str, Any] | None = None,
-        smc: Mapping[str, Any] | None = None,
-        pid: Mapping[str, Any] | None = None,
-        dt: float = DEFAULT_DT,
-    ) -> None:
-        self._dt = _positive("dt", dt)
-        for name, kw in (("afsmc", afsmc), ("smc", smc), ("pid", pid)):
-            if kw is not None and "dt" in kw:
-                raise ValueError(f"{name}['dt'] is not allowed: pass dt to JointController")
-        self._controllers: dict[str, Controller] = {
-            "afsmc": make_afsmc(dt=self._dt, **dict(afsmc or {})),
-            "smc": make_smc(dt=self._dt, **dict(smc or {})),
-            "pid": PidController(dt=self._dt, **{**DEFAULT_PID_GAINS, **dict(pid or {})}),
-        }
-        self._mode = _check_mode(mode)
-        self._active: Controller = self._controllers[self._mode]
-        self._depth = 1 + max(
-            max(len(c.model.a), len(c.model.b))
-            for c in self._controllers.values()
-            if isinstance(c, SlidingModeController)
-        )
+    def __init__(self, controllers: Mapping[str, Any], mode: str) -> None:
+        if not controllers:
+            raise ValueError("JointController needs at least one controller")
+        self._controllers: dict[str, Any] = dict(controllers)
+        self._mode = self._check_mode(mode)
+        self._active: Any = self._controllers[self._mode]
+        self._depth = 1 + max(_history_depth(c) for c in self._controllers.values())
         self.reset()
+
+    def _check_mode(self, name: str) -> str:
+        if name not in self._controllers:
+            raise ValueError(f"mode must be one of {tuple(self._controllers)}, got {name!r}")
+        return name
 
     def reset(self) -> None:
         """Reset every controller and forget the loop record (the mode is kept)."""
@@ -838,24 +844,52 @@ class JointController:
         return self._mode
 
     @property
-    def active(self) -> Controller:
+    def modes(self) -> tuple[str, ...]:
+        """Mode names, in registry order."""
+        return tuple(self._controllers)
+
+    @property
+    def active(self) -> Any:
         """The active controller object."""
         return self._active
 
     @property
-    def controllers(self) -> Mapping[str, Controller]:
-        """All controllers by mode name (read-only view intended)."""
+    def controllers(self) -> Mapping[str, Any]:
+        """All controllers by mode name (a copy of the mapping)."""
         return dict(self._controllers)
 
+    @property
+    def record(self) -> LoopRecord:
+        """The loop record, for hand-over to a successor (see :meth:`adopt`)."""
+        return LoopRecord(tuple(self._y_past), tuple(self._u_past), self._e_prev)
+
+    def adopt(self, record: LoopRecord) -> None:
+        """Continue from ``record`` (another JointController's, or a re-entry after a hold).
+
+        The active controller takes it over with ``handover``; an empty record resets it.
+        """
+        if record.empty:
+            self._active.reset()
+            self._y_past, self._u_past, self._e_prev = [], [], 0.0
+            return
+        self._y_past = list(record.y_past[: self._depth])
+        self._u_past = list(record.u_past[: self._depth])
+        self._e_prev = float(record.e_prev)
+        self._active.handover(self._y_past, self._e_prev, self._u_past)
+
+    def handover(self, y_past: Sequence[float], e_prev: float, u_past: Sequence[float]) -> None:
+        """Re-enter from a loop record given as histories (newest first; deg, kPa)."""
+        self.adopt(LoopRecord(tuple(y_past), tuple(u_past), float(e_prev)))
+
     def set_mode(self, name: str) -> None:
-        """Switch to controller ``name`` bumplessly (no-op if already active).
+        """Switch to mode ``name`` bumplessly (no-op if already active).
 
         Raises
         ------
         ValueError
-            If ``name`` is not one of :data:`MODES`.
+            If ``name`` is not one of :attr:`modes`.
         """
-        name = _check_mode(name)
+        name = self._check_mode(name)
         if name == self._mode:
             return
         new = self._controllers[name]
@@ -865,6 +899,20 @@ class JointController:
             new.reset()
         self._mode = name
         self._active = new
+
+    def replace(self, name: str, controller: Any) -> None:
+        """Put a new controller (e.g. new gains) in mode ``name``; bumpless if it is active."""
+        self._check_mode(name)
+        self._controllers[name] = controller
+        self._depth = 1 + max(_history_depth(c) for c in self._controllers.values())
+        if name != self._mode:
+            controller.reset()
+            return
+        self._active = controller
+        if self._y_past:
+            controller.handover(self._y_past, self._e_prev, self._u_past)
+        else:
+            controller.reset()
 
     def resync(self, y_prev: float, e_prev: float) -> None:
         """Resynchronise the active controller and the loop record to the nominal grid.
@@ -895,16 +943,27 @@ class JointController:
         self._e_prev = y_ref_now - y
         return u
 
+    def note_applied(self, u_applied: float) -> None:
+        """Replace the newest command of the record with what the valves really applied [kPa].
+
+        Used after a hold or ramp of the valve driver, so that a later hand-over continues
+        from the real pressure difference rather than from the command that was refused.
+        """
+        if self._u_past:
+            self._u_past[0] = float(u_applied)
+
     def state(self) -> dict[str, float | str]:
         """Loggable terms of the active controller: ``mode, e, s, p_hat, u`` (deg, kPa)."""
         c = self._active
         return {"mode": self._mode, "e": c.e, "s": c.s, "p_hat": c.p_hat, "u": c.u}
 
 
-def _check_mode(name: str) -> str:
-    if name not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {name!r}")
-    return name
+def _history_depth(controller: Any) -> int:
+    """Return the samples of history a controller's model needs (max ARX order; 2 if it has none)."""
+    model = getattr(controller, "model", None)
+    if model is None:
+        return 2
+    return max(len(model.a), len(model.b))
 
 
 __all__ = [
@@ -916,7 +975,7 @@ __all__ = [
     "DEFAULT_PID_GAINS",
     "DEFAULT_U_MAX",
     "DEFAULT_U_MIN",
-    "MODES",
+    "LoopRecord",
     "JointController",
     "NonFiniteMeasurementError",
     "PidController",

@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.core.arx import TABLE1_A, TABLE1_B, as_finite
+from pam_control.core.arx import TABLE1_A, TABLE1_B, as_finite, as_finite_vector
 from pam_control.core.controllers import (
     DEFAULT_ALPHA,
     DEFAULT_DT,
@@ -219,6 +219,29 @@ class DelayCompensatedSMC:
         self._y_bar = 0.0
         self._e = 0.0
         self._ref_adv = 0.0
+        self._corr = 0.0
+
+    def handover(self, y_past: Sequence[float], e_prev: float, u_past: Sequence[float]) -> None:
+        r"""Take over the loop bumplessly from another controller's record (deg, kPa).
+
+        The predictor starts from the measured past as if the model had produced it
+        (:math:`y^0 = y`, delay line and lag state at :math:`y_{k-1}`), so the predicted
+        output equals the measured one at first, :math:`\bar y_k \approx y_k`; the inner
+        law takes over with its own ``handover``.
+        """
+        y_hist = [float(v) for v in as_finite_vector("y_past", y_past)]
+        u_hist = [float(v) for v in as_finite_vector("u_past", u_past)]
+        self.reset()
+        n, m = len(self._a), len(self._b)
+        self._y0_past = (y_hist + [y_hist[-1]] * n)[:n]
+        self._u_past = (u_hist + [u_hist[-1]] * m)[:m]
+        self._y0_line = deque([y_hist[0]] * (self._d + 1), maxlen=self._d + 1)
+        self._w = y_hist[0]
+        self._inner.handover(y_hist, e_prev, u_hist)
+
+    def resync(self, y_prev: float, e_prev: float) -> None:
+        """Put the inner law's last output back on the grid, keeping the predictor correction."""
+        self._inner.resync(as_finite("y_prev", y_prev) + self._corr, e_prev)
 
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         r"""One control period: measure :math:`y_k` [deg], return the applied :math:`u_k` [kPa].
@@ -269,11 +292,17 @@ class DelayCompensatedSMC:
         line.appendleft(y0)
         self._w = w
         self._y_bar = y_bar
+        self._corr = y0 - w
         self._e = y_ref_now - y
         self._ref_adv = r_now
         return u
 
     # ------------------------------------------------------------ read-only
+    @property
+    def model(self) -> Any:
+        """The delay-free ARX model of the law and the predictor."""
+        return self._inner.model
+
     @property
     def inner(self) -> SlidingModeController:
         """The unchanged paper law that is stepped on the predicted output."""

@@ -39,6 +39,7 @@ Missed samples
 
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Iterable
 from typing import Any
@@ -46,6 +47,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "LatencyRing",
     "N_SETTLE_PERIODS",
     "T_SETTLE_MIN",
     "chattering",
@@ -272,6 +274,34 @@ def latency_stats(samples: Iterable[float]) -> dict[str, float]:
         "mean": float(np.mean(arr)),
         "n": int(arr.size),
     }
+
+
+class LatencyRing:
+    """The newest ``size`` integer samples (latencies, costs [ns]) with their statistics.
+
+    ``add`` is O(1) without allocation (it runs on the 5 ms hot path); :meth:`stats` is
+    :func:`latency_stats` of what is kept.
+    """
+
+    def __init__(self, size: int) -> None:
+        if size < 1:
+            raise ValueError(f"size must be >= 1, got {size}")
+        self._buf = array.array("q", bytes(8 * size))
+        self.size = size
+        self.n = 0
+
+    def add(self, value: int) -> None:
+        """Keep ``value`` (overwriting the oldest once full)."""
+        self._buf[self.n % self.size] = value
+        self.n += 1
+
+    def values(self) -> np.ndarray:
+        """Return the kept samples (a copy; oldest first only before the ring wraps)."""
+        return np.frombuffer(self._buf, dtype=np.int64)[: min(self.n, self.size)].copy()
+
+    def stats(self, scale: float = 1.0) -> dict[str, float]:
+        """:func:`latency_stats` of the kept samples times ``scale`` (e.g. 1e-6 for ns -> ms)."""
+        return latency_stats(self.values() * scale)
 
 
 def missed_samples(stamps: Iterable[float], period: float) -> int:

@@ -457,3 +457,37 @@ class StartBlend:
     def __call__(self, t: float) -> float:
         """Blended position [unit] at scalar ``t`` [s]."""
         return float(self.position(float(t)))
+
+
+_DEG = 180.0 / math.pi
+
+
+def window_from_trajectory(msg: Any, joint_name: str) -> ReferenceWindow:
+    """Decode a ``trajectory_msgs/JointTrajectory`` window [rad] into model units (deg, deg/s).
+
+    Point ``i`` is at ``header.stamp + points[i].time_from_start``; velocities are optional.
+
+    Raises
+    ------
+    ValueError
+        Wrong joint, zero stamp, empty, non-finite or non-increasing points (the reason).
+    """
+    names = list(msg.joint_names)
+    if joint_name in names:
+        idx = names.index(joint_name)
+    elif not names:
+        idx = 0
+    else:
+        raise ValueError(f"reference is for joints {names}, not {joint_name!r}")
+    t0 = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    if t0 == 0:
+        raise ValueError("reference window has a zero stamp (needs the time of points[0])")
+    try:
+        offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
+        pos = [p.positions[idx] * _DEG for p in msg.points]
+        vel = None
+        if all(len(p.velocities) > idx for p in msg.points):
+            vel = [p.velocities[idx] * _DEG for p in msg.points]
+    except IndexError:
+        raise ValueError(f"reference points lack joint index {idx}") from None
+    return ReferenceWindow.from_points(t0, offsets, pos, vel)

@@ -61,7 +61,7 @@ def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = No
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.runtime import make_executor
 
     layout = LAYOUT if layout is None else layout
     executor = EXECUTOR if executor is None else executor

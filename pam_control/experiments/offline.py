@@ -46,22 +46,47 @@ def _default_loader(name: str) -> Any:
     return load_preset(name)
 
 
-def build_controller(name: str, **overrides: Any) -> Any:
-    """Build a controller with the paper's Table 2 gains (the factories' defaults).
+OFFLINE_VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "afsmc": ("afsmc", {"afsmc.update_weights": "current"}),
+    "afsmc_prev": ("afsmc", {"afsmc.update_weights": "previous"}),
+}
+"""Experiment names that are a registry mode with fixed parameters: ``afsmc`` is the paper's
+law as printed (Eq. 21 on W(s_k)); ``afsmc_prev`` is the nodes' default (W(s_k-1))."""
+
+
+def controller_names() -> tuple[str, ...]:
+    """Every controller the experiments can run: the variants, then the registry's modes."""
+    from pam_control.core.registry import REGISTRY
+
+    return (*OFFLINE_VARIANTS, *(m for m in REGISTRY.names if m not in OFFLINE_VARIANTS))
+
+
+def rig_timing(params: Any) -> dict[str, float]:
+    """Return the regulator timing identification gives: ``model.dead_time``, ``model.lag_tau``.
+
+    Offline the rig's true values stand in for the identified ones (the identify tool
+    measures them through the graph; ``msg_docs/identify.md``).
+    """
+    return {"model.dead_time": float(getattr(params, "valve_dead_time", 0.0)),
+            "model.lag_tau": float(getattr(params, "valve_tau", 0.0))}
+
+
+def build_controller(name: str, rig_params: Any = None, **overrides: Any) -> Any:
+    """Build a controller from the registry, with the Table 2 gains (the defaults).
 
     Parameters
     ----------
     name : str
-        ``afsmc`` (:func:`~pam_control.core.controllers.make_afsmc`) or ``smc``
-        (:func:`~pam_control.core.controllers.make_smc`); or the tuned variants
-        ``afsmc_dc`` / ``smc_dc`` (:mod:`pam_control.core.delay_comp`, labelled "tuned:
-        delay-compensated", not the paper's controllers).
+        A registry mode (:mod:`pam_control.core.registry`) or a variant of
+        :data:`OFFLINE_VARIANTS`.
+    rig_params : RigParams, optional
+        The rig; its regulator timing configures the modes that model it (:func:`rig_timing`).
     **overrides
-        Keyword parameters passed to the factory (none for the paper's rows).
+        Parameter values by name (``afsmc.phi``, ``model.a``, ...).
 
     Returns
     -------
-    SlidingModeController or DelayCompensatedSMC
+    object
         A fresh controller.
 
     Raises
@@ -69,19 +94,14 @@ def build_controller(name: str, **overrides: Any) -> Any:
     ValueError
         Unknown controller name.
     """
-    from pam_control.core.controllers import make_afsmc, make_smc
-    from pam_control.core.delay_comp import make_afsmc_dc, make_smc_dc
+    from pam_control.core.registry import REGISTRY, default_values
 
-    factories = {
-        "afsmc": make_afsmc,
-        "smc": make_smc,
-        "afsmc_prev": lambda **kw: make_afsmc(update_weights="previous", **kw),
-        "afsmc_dc": make_afsmc_dc,  # tuned: delay-compensated (not the paper's)
-        "smc_dc": make_smc_dc,  # tuned: delay-compensated (not the paper's)
-    }
-    if name not in factories:
-        raise ValueError(f"controller: unknown {name!r} (allowed: {', '.join(factories)})")
-    return factories[name](**overrides)
+    if name not in controller_names():
+        raise ValueError(f"controller: unknown {name!r} (allowed: "
+                         f"{', '.join(controller_names())})")
+    mode, fixed = OFFLINE_VARIANTS.get(name, (name, {}))
+    timing = rig_timing(rig_params) if rig_params is not None else {}
+    return REGISTRY[mode].build({**default_values(), **fixed, **timing, **overrides})
 
 
 def build_rig(spec: RunSpec, preset_loader: PresetLoader | None = None) -> Any:
@@ -211,7 +231,7 @@ def run_spec(
         Metrics, load-step figures and (optionally) the signals.
     """
     rig = build_rig(spec, preset_loader)
-    controller = build_controller(spec.controller)
+    controller = build_controller(spec.controller, rig.params)
     traj = spec.scenario.trajectory(spec.amplitude)
     load_step = None
     if spec.load_step_time is not None:

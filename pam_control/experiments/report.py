@@ -22,7 +22,7 @@ from pam_control.core.metrics import (
     T_SETTLE_MIN,
 )
 from pam_control.experiments.offline import RunOutcome, finite_or_none
-from pam_control.experiments.scenarios import PAPER_FIG9, TUNED_CONTROLLERS
+from pam_control.experiments.scenarios import PAPER_FIG9, tuned_controllers
 from pam_control.sim.closed_loop import END_STOP_MARGIN_DEG, SATURATION_WINDOW_S
 
 __all__ = [
@@ -167,7 +167,7 @@ def format_table(outcomes: Sequence[RunOutcome], table: str, preset: str) -> str
 
 
 def format_tuned_rows(outcomes: Sequence[RunOutcome], table: str, preset: str) -> str:
-    """Markdown rows of the tuned variants (:data:`TUNED_CONTROLLERS`), apart from the paper's.
+    """Markdown rows of the tuned variants (:func:`tuned_controllers`), apart from the paper's.
 
     Parameters
     ----------
@@ -183,10 +183,11 @@ def format_tuned_rows(outcomes: Sequence[RunOutcome], table: str, preset: str) -
     str
         The rows with a title line, or an empty string without tuned runs.
     """
+    tuned = tuned_controllers()
     rows = [
         o for o in outcomes
         if o.spec.preset == preset and o.spec.scenario.table == table
-        and o.spec.controller in TUNED_CONTROLLERS
+        and o.spec.controller in tuned
     ]
     if not rows:
         return ""
@@ -202,7 +203,7 @@ def format_tuned_rows(outcomes: Sequence[RunOutcome], table: str, preset: str) -
         s = o.spec.scenario
         lines.append(
             f"| {s.frequency:g} | {'5 kg' if s.load else 'none'} "
-            f"| {o.spec.controller} ({TUNED_CONTROLLERS[o.spec.controller]}) | {_cell(o)} "
+            f"| {o.spec.controller} ({tuned[o.spec.controller]}) | {_cell(o)} "
             f"| {_cell(o, 'max_abs', False)} | {_fmt(o.metrics.get('chattering'), 0)} "
             f"| {_fmt(o.metrics.get('saturation'), 3)} |"
         )
@@ -210,8 +211,9 @@ def format_tuned_rows(outcomes: Sequence[RunOutcome], table: str, preset: str) -
 
 
 def _controller_label(name: str) -> str:
-    if name in TUNED_CONTROLLERS:
-        return f"{name} ({TUNED_CONTROLLERS[name]})"
+    tuned = tuned_controllers()
+    if name in tuned:
+        return f"{name} ({tuned[name]})"
     return name.upper()
 
 
@@ -535,7 +537,7 @@ def validate_results(doc: Any) -> None:
         raise ValueError(f"$.mode: {doc['mode']!r} is not offline|graph")
     for i, run in enumerate(doc["runs"]):
         _check_fields(run, _RUN_FIELDS, f"runs[{i}]")
-        if run["controller"] not in ("afsmc", "smc", *TUNED_CONTROLLERS):
+        if run["controller"] not in ("afsmc", "smc", *tuned_controllers()):
             raise ValueError(f"runs[{i}].controller: {run['controller']!r}")
         if run["load_step"] is not None:
             _check_fields(run["load_step"], _LOAD_FIELDS, f"runs[{i}].load_step")

@@ -45,7 +45,7 @@ __all__ = [
     "PRESETS",
     "SINE_AMPLITUDE_DEG",
     "SINE_FREQUENCIES_HZ",
-    "TUNED_CONTROLLERS",
+    "tuned_controllers",
     "RunSpec",
     "Scenario",
     "make_runs",
@@ -69,14 +69,23 @@ LATENCY_S = 0.0005
 """Sample-to-valve latency of the offline loop [s] (what the composed graph achieves)."""
 CONTROLLERS: tuple[str, ...] = ("afsmc", "smc")
 """Controllers compared in the paper (Table 2 gains)."""
-TUNED_CONTROLLERS: dict[str, str] = {
-    "afsmc_prev": "AFSMC with Eq. 21 on W(s_k-1), the reading Eq. 36 holds for (the nodes' "
-                  "default)",
-    "afsmc_dc": "tuned: delay-compensated AFSMC (Smith predictor, not the paper's)",
-    "smc_dc": "tuned: delay-compensated SMC (Smith predictor, not the paper's)",
-}
-"""Tuned variants (:mod:`pam_control.core.delay_comp`), name -> label; opt-in with
-``--controllers``, reported in separate labelled rows, never in the paper's columns."""
+AFSMC_PREV_LABEL = ("AFSMC with Eq. 21 on W(s_k-1), the reading Eq. 36 holds for (the nodes' "
+                    "default)")
+"""Label of the ``afsmc_prev`` variant."""
+
+
+def tuned_controllers() -> dict[str, str]:
+    """Return the controllers beside the paper's two, name -> label.
+
+    ``afsmc_prev`` and every other registered mode (:mod:`pam_control.core.registry`). Opt-in
+    with ``--controllers``, reported in separate labelled rows, never in the paper's columns.
+    """
+    from pam_control.core.registry import REGISTRY
+
+    return {"afsmc_prev": AFSMC_PREV_LABEL,
+            **{m.name: m.label for m in REGISTRY if m.name not in CONTROLLERS}}
+
+
 PRESETS: tuple[str, ...] = ("paper", "realistic")
 """Base rig presets; ``<preset>_load`` is the same rig with the 5 kg load."""
 
@@ -248,7 +257,7 @@ class RunSpec:
         Reference and load condition.
     controller : str
         ``afsmc`` or ``smc`` (Table 2 gains), or a tuned variant of
-        :data:`TUNED_CONTROLLERS`.
+        :func:`tuned_controllers`.
     preset : str
         Base rig preset (``paper``, ``realistic``); see :meth:`rig_preset`.
     amplitude : float
@@ -328,7 +337,7 @@ def make_runs(
     ValueError
         Unknown controller, non-positive duration/dt/amplitude, or a negative latency.
     """
-    allowed = (*CONTROLLERS, *TUNED_CONTROLLERS)
+    allowed = (*CONTROLLERS, *tuned_controllers())
     for c in controllers:
         if c not in allowed:
             raise ValueError(f"controllers: unknown {c!r} (allowed: {', '.join(allowed)})")

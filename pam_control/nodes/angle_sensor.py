@@ -24,24 +24,19 @@ from sensor_msgs.msg import JointState
 from pam_control.canbus.bus import CanBusError
 from pam_control.canbus.client import AdcClient, drain
 from pam_control.canbus.codec import ADC_STATUS_OVERRANGE, ADC_STATUS_SENSOR_FAULT, FrameDecoder
-from pam_control.nodes.common import (
-    ERROR,
-    OK,
-    QOS_CONTROL,
-    WARN,
-    Diagnostics,
-    ModuleWatch,
-    ParameterTable,
-    ParamSpec,
-    ReleasingLifecycleNode,
-    Throttle,
+from pam_control.canbus.watch import ModuleWatch
+from pam_control.core.params import ParamSpec
+from pam_control.nodes.can_params import (
     can_config,
     can_config_error,
     can_param_specs,
     open_can_bus,
-    run_node,
-    steady_clock,
 )
+from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics, Throttle
+from pam_control.nodes.lifecycle import ReleasingLifecycleNode
+from pam_control.nodes.params import ParameterTable
+from pam_control.nodes.qos import QOS_CONTROL, steady_clock
+from pam_control.nodes.runtime import run_node
 
 DESCRIPTION = ("Owns the 200 Hz sampling clock: SYNC, ADC TPDO over CAN, calibration, "
                "sensor_msgs/JointState on joint_states.")

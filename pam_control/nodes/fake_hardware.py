@@ -20,20 +20,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from pam_control.canbus.devices import AdcModuleEmulator, DeviceHost, ValveModuleEmulator
-from pam_control.nodes.common import (
-    ERROR,
-    OK,
-    QOS_STREAM,
-    WARN,
-    Diagnostics,
-    ParameterTable,
-    ParamSpec,
-    can_config,
-    can_param_specs,
-    open_can_bus,
-    run_node,
-    steady_clock,
-)
+from pam_control.core.params import ParamSpec
+from pam_control.nodes.can_params import can_config, can_param_specs, open_can_bus
+from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
+from pam_control.nodes.params import ParameterTable
+from pam_control.nodes.qos import QOS_STREAM, steady_clock
+from pam_control.nodes.runtime import run_node
 from pam_control.rig.cosim import RealtimeRig
 from pam_control.rig.physics import RigModel
 from pam_control.rig.presets import PRESET_NAMES, check_value, load_preset

@@ -22,6 +22,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pam_control.core.params import ParamSpec
 from pam_control.core.reference_window import (
     HermiteTrajectory,
     StartBlend,
@@ -35,18 +36,10 @@ from pam_control.core.trajectories import (
     make_trajectory,
 )
 from pam_control.core.units import DEG_PER_RAD, RAD_PER_DEG
-from pam_control.nodes.common import (
-    OK,
-    QOS_LATCHED,
-    QOS_STREAM,
-    WARN,
-    Diagnostics,
-    ParameterTable,
-    ParamSpec,
-    run_node,
-    stamp_to_ns,
-    steady_clock,
-)
+from pam_control.nodes.diagnostics import OK, WARN, Diagnostics
+from pam_control.nodes.params import ParameterTable
+from pam_control.nodes.qos import QOS_LATCHED, QOS_STREAM, stamp_to_ns, steady_clock
+from pam_control.nodes.runtime import run_node
 
 NODE_NAME = "reference_generator"
 KINDS: tuple[str, ...] = ("sine", "mixed_sine", "step", "ramp", "chirp", "constant")

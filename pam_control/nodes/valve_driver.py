@@ -24,26 +24,20 @@ from sensor_msgs.msg import FluidPressure, JointState
 from pam_control.canbus.bus import CanBusError
 from pam_control.canbus.client import ValveClient, drain
 from pam_control.canbus.codec import CodecError, Emcy, FrameDecoder, Record
+from pam_control.canbus.watch import ModuleWatch
+from pam_control.core.params import ParamSpec
 from pam_control.core.units import P0_PA
-from pam_control.nodes.common import (
-    ERROR,
-    OK,
-    QOS_CONTROL,
-    QOS_STREAM,
-    WARN,
-    Diagnostics,
-    ModuleWatch,
-    ParameterTable,
-    ParamSpec,
-    ReleasingLifecycleNode,
-    Throttle,
+from pam_control.nodes.can_params import (
     can_config,
     can_config_error,
     can_param_specs,
     open_can_bus,
-    run_node,
-    steady_clock,
 )
+from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics, Throttle
+from pam_control.nodes.lifecycle import ReleasingLifecycleNode
+from pam_control.nodes.params import ParameterTable
+from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, steady_clock
+from pam_control.nodes.runtime import run_node
 
 DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command, clamps and "
                "writes the valve module over CAN; watchdog and safe state.")

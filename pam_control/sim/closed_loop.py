@@ -32,6 +32,14 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from pam_control.core.joint import (
+    ADC_COUNTS,
+    ADC_OFFSET_COUNTS,
+    AdcCalibration,
+    adc_calibration,
+    muscle_pressures,
+)
+from pam_control.core.supervisor import SKIP, ArrayReference, ControlLoop, SupervisorConfig
 from pam_control.core.units import DEG_PER_RAD, P0_PA, PA_PER_KPA
 
 __all__ = [
@@ -47,10 +55,6 @@ __all__ = [
     "simulate",
 ]
 
-ADC_COUNTS = 4096
-"""Counts over the potentiometer's electrical range (12-bit ADC), the package default."""
-ADC_OFFSET_COUNTS = 2048
-"""ADC counts at θ = 0, the package default."""
 SATURATION_WINDOW_S = 1.0
 """A command saturated without a break for this long [s] flags the run as diverged."""
 END_STOP_MARGIN_DEG = 0.5
@@ -94,54 +98,6 @@ class Rig(Protocol):
     def set_load(self, mass_kg: float) -> None:
         """Attach a load of ``mass_kg`` [kg] now."""
         ...
-
-
-@dataclass(frozen=True)
-class AdcCalibration:
-    """Counts-to-angle calibration ``θ = direction · (counts − offset_counts) · rad_per_count``.
-
-    Attributes
-    ----------
-    offset_counts : float
-        Counts at θ = 0.
-    rad_per_count : float
-        Gain [rad/count] (the pot's electrical range over the ADC's counts).
-    direction : float
-        +1 or −1.
-    """
-
-    offset_counts: float = float(ADC_OFFSET_COUNTS)
-    rad_per_count: float = math.radians(270.0) / ADC_COUNTS
-    direction: float = 1.0
-
-    def to_deg(self, counts: float) -> float:
-        """Return the calibrated angle [deg] of ``counts``."""
-        return self.direction * (counts - self.offset_counts) * self.rad_per_count * DEG_PER_RAD
-
-
-def adc_calibration(params: Any) -> AdcCalibration:
-    """Build the angle_sensor calibration from the rig parameters.
-
-    Uses ``params.adc_offset_counts``, ``params.rad_per_count`` (``pot_range / 2**adc_bits``)
-    and ``params.adc_direction`` of ``RigParams``; attributes that are absent take the package
-    defaults (2048 counts offset, 270° over 4096 counts, direction +1).
-
-    Parameters
-    ----------
-    params : RigParams or None
-        Rig parameters (``rig.params``).
-
-    Returns
-    -------
-    AdcCalibration
-        The calibration.
-    """
-    default = AdcCalibration()
-    return AdcCalibration(
-        float(getattr(params, "adc_offset_counts", default.offset_counts)),
-        float(getattr(params, "rad_per_count", default.rad_per_count)),
-        float(getattr(params, "adc_direction", default.direction)),
-    )
 
 
 def _end_stop_deg(params: Any) -> float | None:
@@ -262,6 +218,7 @@ def simulate(
     reset: bool = True,
     calibration: AdcCalibration | None = None,
     p0_pa: float | None = None,
+    supervisor: SupervisorConfig | None = None,
 ) -> SimResult:
     """Run ``controller`` against ``rig`` tracking ``trajectory`` for ``duration`` seconds.
 
@@ -295,6 +252,11 @@ def simulate(
         ADC calibration; default from the rig's parameters (:func:`adc_calibration`).
     p0_pa : float or None
         Mean pressure P0 of Eq. 1 [Pa]; default ``rig.params.p0``, else 200 kPa.
+    supervisor : SupervisorConfig or None
+        The node's supervision (stops, plausibility, re-entry) in the loop; default
+        :meth:`SupervisorConfig.unsupervised` (bookkeeping only: the experiments flag a
+        divergence from the recorded run instead of stopping it). Either way the samples go
+        through the same :class:`~pam_control.core.supervisor.ControlLoop` as in the node.
 
     Returns
     -------
@@ -349,9 +311,13 @@ def simulate(
     else:
         refs = [float(trajectory(float(tk))) for tk in t_rel]
 
-    has_e = hasattr(controller, "e")
-    has_s = hasattr(controller, "s")
-    has_p = hasattr(controller, "p_hat")
+    period_ns = round(dt * 1e9)
+    sup = supervisor or SupervisorConfig.unsupervised(dt, max(abs(u_min), abs(u_max)) * PA_PER_KPA)
+    loop = ControlLoop(controller, sup, ArrayReference(refs, 0, period_ns), resume=not reset)
+    terms = getattr(controller, "active", controller)
+    has_e = hasattr(terms, "e")
+    has_s = hasattr(terms, "s")
+    has_p = hasattr(terms, "p_hat")
     rec_y: list[float] = []
     rec_u: list[float] = []
     rec_e: list[float] = []
@@ -361,9 +327,8 @@ def simulate(
 
     nan = math.nan
     deg = DEG_PER_RAD
-    kpa = PA_PER_KPA
-    cal_off, cal_gain = cal.offset_counts, cal.direction * cal.rad_per_count * DEG_PER_RAD
-    step = controller.step
+    cal_off, cal_gain = cal.offset_counts, cal.gain_rad * DEG_PER_RAD
+    loop_step = loop.step
     advance = rig.advance_to
     sample = rig.sample_adc
     setp = rig.set_valve_setpoints
@@ -372,6 +337,7 @@ def simulate(
     diverged = False
     reason: str | None = None
     div_time: float | None = None
+    u_hold = 0.0
     wall0 = time.perf_counter()
 
     for k in range(n):
@@ -389,18 +355,21 @@ def simulate(
         if not (math.isfinite(y) and math.isfinite(theta_deg)):
             diverged, reason, div_time = True, "non-finite state", k * dt
             break
-        u = step(y, refs[k], refs[k + 1])
+        tick = loop_step(k * period_ns, y)
+        u = u_hold if tick.kind == SKIP else tick.u
+        u_hold = u
+        terms = getattr(controller, "active", controller)
         rec_y.append(y)
         rec_u.append(u)
         rec_th.append(theta_deg)
-        rec_e.append(controller.e if has_e else refs[k] - y)  # type: ignore[attr-defined]
-        rec_s.append(controller.s if has_s else nan)  # type: ignore[attr-defined]
-        rec_p.append(controller.p_hat if has_p else nan)  # type: ignore[attr-defined]
+        rec_e.append(terms.e if has_e else refs[k] - y)
+        rec_s.append(terms.s if has_s else nan)
+        rec_p.append(terms.p_hat if has_p else nan)
         pending.append((tk + latency, u))
         if latency < dt and pending:
             t_apply, u_apply = pending.popleft()
             advance(t_apply)
-            setp(p0_pa + u_apply * kpa, p0_pa - u_apply * kpa)
+            setp(*muscle_pressures(u_apply * PA_PER_KPA, p0_pa))
     _drain(pending, t0 + n * dt, advance, setp, p0_pa)
     if reason != "non-finite state":
         advance(t0 + n * dt)
@@ -495,4 +464,4 @@ def _drain(
     while pending and pending[0][0] < t_until - 1e-12:
         t_apply, u_apply = pending.popleft()
         advance(t_apply)
-        setp(p0_pa + u_apply * PA_PER_KPA, p0_pa - u_apply * PA_PER_KPA)
+        setp(*muscle_pressures(u_apply * PA_PER_KPA, p0_pa))

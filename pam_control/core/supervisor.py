@@ -1,0 +1,643 @@
+r"""The loop supervisor: one control loop for the node and the offline simulation.
+
+:class:`ControlLoop` wraps a controller (a :class:`~pam_control.core.controllers.
+JointController` in the node, any registered controller offline) and does, for every joint
+sample :math:`(t_k, y_k)`, what the joint_trajectory_controller's ``tolerances.hpp`` does
+beside its controller:
+
+* **sample-time bookkeeping** — out-of-order and non-finite samples are dropped; a stamp gap
+  :math:`g > ` ``max_sample_gap`` counts :math:`\lfloor g/T - 1/2 \rfloor` missed samples; a
+  sample off the :math:`T` grid by more than ``resync_tolerance`` puts the law's history back
+  on the grid (:math:`y(t_k - T)` interpolated linearly from the last two samples);
+* **re-entry** — after a gap above ``restart_gap`` (a stall of the controller or the sensor)
+  the law takes the loop over again from the measured angle and the command the valves
+  applied (``handover``: bumpless), and the reference is blended from the measured angle into
+  the commanded one over ``reentry_blend`` (smoothstep), so a stall ends in resumed tracking;
+* **plausibility** — a sample that implies a joint speed above ``max_joint_speed`` is a spike:
+  it is not used (the last command is held for it); ``implausible_limit`` of them in a row, or
+  a reading that does not change by one bit for ``stuck_time`` while the command moves by
+  more than ``stuck_command_change``, is a sensor fault;
+* **protective stops** (latched until :meth:`ControlLoop.reset_stop`) — the joint beyond
+  ``joint_limit``; the following error :math:`|y^*_k - y_k|` beyond ``tracking_error_limit``,
+  checked *before* the command goes out; the command saturated for ``saturation_stop`` without
+  a break; a sensor fault. A stop is *controlled*: the command is held and ramped from the
+  last applied value to :math:`\Delta P = 0` at ``stop_rate`` [kPa/s], which bounds the
+  speed of the equilibrium angle the joint follows to ``stop_rate`` × DC gain;
+* **loop statistics** — counters of every event above.
+
+Units: angles in degrees and commands in kPa (the model's units), times in nanoseconds.
+Nothing here imports rclpy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any, Protocol
+
+from pam_control.core.controllers import NonFiniteMeasurementError
+from pam_control.core.params import ParamSpec
+from pam_control.core.reference_window import COVERED, EARLY, NO_WINDOW, STALE
+from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
+
+__all__ = [
+    "COMMAND",
+    "COUNTERS",
+    "HOLD",
+    "SKIP",
+    "STOP",
+    "SUPERVISOR_PARAMS",
+    "ArrayReference",
+    "ControlLoop",
+    "SupervisorConfig",
+    "Tick",
+    "is_saturated",
+    "loop_status",
+    "supervisor_config",
+]
+
+COMMAND = 0
+"""Tick kind: a command of the control law."""
+HOLD = 1
+"""Tick kind: the sample was not usable (spike); the last command is repeated."""
+STOP = 2
+"""Tick kind: the protective stop is latched; the command is the stop ramp."""
+SKIP = 3
+"""Tick kind: no command for this sample (out of order, non-finite, no reference yet)."""
+
+COUNTERS: tuple[str, ...] = (
+    "samples", "commands", "missed_samples", "restarts", "resyncs", "out_of_order",
+    "nonfinite", "implausible", "no_reference", "reference_stale", "reference_early",
+    "saturated", "protective_stop_samples", "protective_stops", "holds",
+)
+"""Loop statistics kept by :class:`ControlLoop` (see the module docstring)."""
+
+
+def is_saturated(u: float, u_min: float, u_max: float) -> bool:
+    """Whether a command sits at (or beyond) a limit: the one saturation rule of the package."""
+    return u <= u_min or u >= u_max
+
+
+class Reference(Protocol):
+    """Where the loop reads :math:`y^*(t_k)` and :math:`y^*(t_k + T)` [deg]."""
+
+    def lookup(self, t_now_ns: int, t_next_ns: int) -> tuple[float, float, int]:
+        """``(y_now, y_next, status)`` with the status codes of ``reference_window``."""
+        ...
+
+
+class ArrayReference:
+    """A reference sampled on the loop's grid: ``refs[k]`` at ``t0_ns + k·period_ns`` [deg]."""
+
+    def __init__(self, refs: list[float], t0_ns: int, period_ns: int) -> None:
+        self._refs = refs
+        self._t0 = t0_ns
+        self._period = period_ns
+
+    def lookup(self, t_now_ns: int, t_next_ns: int) -> tuple[float, float, int]:
+        """Nearest grid points of both times (held at the ends)."""
+        last = len(self._refs) - 1
+        k = min(max(0, (t_now_ns - self._t0 + self._period // 2) // self._period), last)
+        j = min(max(0, (t_next_ns - self._t0 + self._period // 2) // self._period), last)
+        return self._refs[k], self._refs[j], COVERED
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Limits and timing of the supervisor, in SI units as the node's parameters give them.
+
+    Attributes
+    ----------
+    sample_period : float
+        T [s].
+    max_sample_gap, restart_gap, resync_tolerance : float
+        Sample-time bookkeeping [s] (module docstring); ``restart_gap`` ≥ ``max_sample_gap``.
+    joint_limit : float
+        |θ| limit [rad] (``inf``: off).
+    tracking_error_limit : float
+        Following-error limit [rad] (``inf``: off).
+    saturation_stop : float
+        Saturated this long without a break [s] stops the loop (0: off).
+    u_limit : float
+        Command limit [Pa]; a command at ±u_limit is saturated.
+    max_joint_speed : float
+        Fastest physically possible joint speed [rad/s] (``inf``: no spike check).
+    implausible_limit : int
+        Spikes in a row that make a sensor fault (0: never).
+    stuck_time : float
+        A bit-identical reading this long [s] while the command moved ... (0: off)
+    stuck_command_change : float
+        ... by more than this [Pa] is a stuck sensor.
+    stop_rate : float
+        Ramp rate of the command during a stop [Pa/s] (``inf``: step to 0, the old behaviour).
+    reentry_blend : float
+        Reference blend after a re-entry or a reset [s] (0: none).
+    """
+
+    sample_period: float = 0.005
+    max_sample_gap: float = 0.0075
+    restart_gap: float = 0.02
+    resync_tolerance: float = 0.0005
+    joint_limit: float = 1.0
+    tracking_error_limit: float = 0.35
+    saturation_stop: float = 1.0
+    u_limit: float = 200_000.0
+    max_joint_speed: float = 35.0
+    implausible_limit: int = 3
+    stuck_time: float = 0.25
+    stuck_command_change: float = 15_000.0
+    stop_rate: float = 50_000.0
+    reentry_blend: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.sample_period > 0.0:
+            raise ValueError(f"sample_period must be > 0, got {self.sample_period}")
+        if self.max_sample_gap <= self.sample_period:
+            raise ValueError(f"max_sample_gap ({self.max_sample_gap} s) must exceed "
+                             f"sample_period ({self.sample_period} s)")
+        if self.restart_gap < self.max_sample_gap:
+            raise ValueError(f"restart_gap ({self.restart_gap} s) must be >= max_sample_gap "
+                             f"({self.max_sample_gap} s)")
+        if not self.stop_rate > 0.0:
+            raise ValueError(f"stop_rate must be > 0, got {self.stop_rate}")
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> SupervisorConfig:
+        """Build from parameter values; keys that are absent keep their defaults."""
+        names = {f for f in cls.__dataclass_fields__}
+        return cls(**{k: v for k, v in values.items() if k in names})
+
+    @classmethod
+    def unsupervised(cls, sample_period: float, u_limit: float) -> SupervisorConfig:
+        """Return a bookkeeping-only configuration: no stop, no plausibility check.
+
+        For the offline experiments, where a divergence is flagged from the recorded run
+        instead of being stopped.
+        """
+        inf = math.inf
+        return cls(sample_period=sample_period, max_sample_gap=1.5 * sample_period,
+                   restart_gap=inf, resync_tolerance=0.1 * sample_period, joint_limit=inf,
+                   tracking_error_limit=inf, saturation_stop=0.0, u_limit=u_limit,
+                   max_joint_speed=inf, implausible_limit=0, stuck_time=0.0, stop_rate=inf,
+                   reentry_blend=0.0)
+
+
+class Tick:
+    """The loop's answer for one sample (one object, reused from sample to sample).
+
+    Attributes
+    ----------
+    kind : int
+        :data:`COMMAND`, :data:`HOLD`, :data:`STOP` or :data:`SKIP`.
+    u : float
+        Command to send [kPa] (NaN for ``SKIP``).
+    y_ref : float
+        The reference the loop tracked at this sample [deg] (blended after a re-entry).
+    fault : str or None
+        Key of a fault raised by this sample (``protective_stop``, ``nonfinite``,
+        ``implausible``, ``no_reference``, ``reference_stale``), else None.
+    message : str
+        Its human-readable reason.
+    """
+
+    __slots__ = ("fault", "kind", "message", "u", "y_ref")
+
+    def __init__(self) -> None:
+        self.kind = SKIP
+        self.u = math.nan
+        self.y_ref = math.nan
+        self.fault: str | None = None
+        self.message = ""
+
+
+class ControlLoop:
+    """One joint's supervised control loop (see the module docstring).
+
+    Parameters
+    ----------
+    controller : object
+        ``step``, ``reset``, ``handover``, ``resync`` (deg, kPa).
+    config : SupervisorConfig
+        Limits and timing.
+    reference : Reference
+        Source of :math:`y^*` [deg].
+    resume : bool
+        The controller is already running (its state is kept at the first sample).
+    """
+
+    def __init__(self, controller: Any, config: SupervisorConfig, reference: Reference,
+                 resume: bool = False) -> None:
+        self.controller = controller
+        self.reference = reference
+        self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
+        self.tick = Tick()
+        self.configure(config)
+        self._clear()
+        self._reenter = not resume
+
+    # ------------------------------------------------------------------ configuration
+    def configure(self, config: SupervisorConfig) -> None:
+        """Apply new limits (takes effect at the next sample)."""
+        self.config = c = config
+        self._period_ns = round(c.sample_period * 1e9)
+        self._max_gap_ns = round(c.max_sample_gap * 1e9)
+        self._restart_gap_ns = math.inf if math.isinf(c.restart_gap) \
+            else round(c.restart_gap * 1e9)
+        self._resync_tol_ns = round(c.resync_tolerance * 1e9)
+        self._joint_limit_deg = c.joint_limit * DEG_PER_RAD
+        self._e_limit_deg = c.tracking_error_limit * DEG_PER_RAD
+        self._u_lim = c.u_limit * KPA_PER_PA
+        self._sat_stop_n = round(c.saturation_stop / c.sample_period)
+        self._max_step_deg = c.max_joint_speed * DEG_PER_RAD
+        self._stuck_n = round(c.stuck_time / c.sample_period)
+        self._stuck_du = c.stuck_command_change * KPA_PER_PA
+        self._stop_step = c.stop_rate * KPA_PER_PA * c.sample_period
+        self._blend_ns = round(c.reentry_blend * 1e9)
+
+    def _clear(self) -> None:
+        self._last_t: int | None = None
+        self._hist: tuple[tuple[int, float] | None, tuple[int, float] | None] = (None, None)
+        self._u_last = 0.0
+        self._u_applied: float | None = None
+        self._sat_run = 0
+        self._spikes = 0
+        self._stuck_y = math.nan
+        self._stuck_run = 0
+        self._stuck_u_lo = self._stuck_u_hi = 0.0
+        self._stopped = False
+        self.stop_reason = ""
+        self.stop_angle = math.nan
+        self._blend_from = math.nan
+        self._blend_t0 = 0
+        self._reenter = True
+        self.last_y = math.nan
+
+    # ------------------------------------------------------------------------- state
+    @property
+    def stopped(self) -> bool:
+        """Whether the protective stop is latched."""
+        return self._stopped
+
+    @property
+    def last_command(self) -> float:
+        """The last command sent [kPa]."""
+        return self._u_last
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        """Stamp of the last accepted sample [ns]."""
+        return self._last_t
+
+    def valve_feedback(self, u_applied: float, tracking: bool) -> None:
+        """Take what the valve driver applied [kPa]; ``tracking`` False while it holds or ramps.
+
+        While the driver is not tracking, the loop record's newest command is replaced by the
+        applied one and the next sample re-enters bumplessly from it.
+        """
+        if not math.isfinite(u_applied):
+            return
+        self._u_applied = u_applied
+        if not tracking and not self._stopped:
+            self._u_last = u_applied
+            note = getattr(self.controller, "note_applied", None)
+            if note is not None:
+                note(u_applied)
+            self._reenter = True
+
+    def reset(self) -> None:
+        """Forget everything (controller too); the next sample starts the loop afresh."""
+        self.controller.reset()
+        self._clear()
+
+    def reset_stop(self) -> str | None:
+        """Clear a latched stop; returns why not (joint beyond its limit, unknown), or None.
+
+        The loop re-enters from the measured angle (reference blended from it) and the
+        command the stop ramp reached.
+        """
+        if not self._stopped:
+            return None
+        y = self.last_y
+        if not math.isfinite(y) or abs(y) > self._joint_limit_deg:
+            return (f"joint angle |theta| = {abs(y) / DEG_PER_RAD:.4f} rad is beyond "
+                    f"joint_limit {self.config.joint_limit:.4f} rad (or unknown); bring the "
+                    "joint back first")
+        self._stopped = False
+        self.stop_reason = ""
+        self._sat_run = 0
+        self._spikes = 0
+        self._stuck_run = 0
+        self._reenter = True
+        return None
+
+    # ----------------------------------------------------------------------- the loop
+    def step(self, t_ns: int, y: float) -> Tick:
+        """Supervise and control sample ``y`` [deg] stamped ``t_ns``; returns :attr:`tick`."""
+        tick = self.tick
+        tick.fault = None
+        counters = self.counters
+        last = self._last_t
+        off_grid = False
+        reenter = self._reenter
+        if last is not None:
+            gap = t_ns - last
+            if gap <= 0:
+                counters["out_of_order"] += 1
+                return self._skip()
+            if gap > self._max_gap_ns:
+                period = self._period_ns
+                counters["missed_samples"] += max(0, (2 * gap - period) // (2 * period))
+            if gap > self._restart_gap_ns:
+                reenter = True
+                counters["restarts"] += 1
+            else:
+                off_grid = abs(gap - self._period_ns) > self._resync_tol_ns
+        counters["samples"] += 1
+        if not math.isfinite(y):
+            self._last_t = t_ns
+            counters["nonfinite"] += 1
+            if self._stopped:
+                return self._stop_tick(tick)
+            return self._fault_skip("nonfinite", f"non-finite joint angle {y!r} at "
+                                    f"t={t_ns * 1e-9:.6f}: no command (the valve driver "
+                                    "holds its last command)")
+        if self._plausibility(t_ns, y, last):
+            self._last_t = t_ns
+            return self._hold(tick) if not self._stopped else self._stop_tick(tick)
+        self._last_t = t_ns
+        self.last_y = y
+        if self._stopped:
+            return self._stop_tick(tick)
+        if abs(y) > self._joint_limit_deg:
+            return self._latch(tick, y, f"|theta| = {abs(y) / DEG_PER_RAD:.4f} rad > "
+                               f"joint_limit {self.config.joint_limit:.4f} rad")
+        y_now, y_next, status = self.reference.lookup(t_ns, t_ns + self._period_ns)
+        if status != COVERED:
+            if status == NO_WINDOW:
+                counters["no_reference"] += 1
+                self._hist = (self._hist[1], (t_ns, y))
+                return self._fault_skip("no_reference", "no reference received yet: no "
+                                        "command (the valve driver holds P0)")
+            if status == STALE:
+                counters["reference_stale"] += 1
+                tick.fault = "reference_stale"
+                tick.message = "reference no longer covers t_k + T: holding its last point"
+            elif status == EARLY:
+                counters["reference_early"] += 1
+        if reenter:
+            self._reentry(t_ns, y, y_now)
+        elif off_grid and self._hist[1] is not None:
+            self._resync(t_ns, y)
+        if self._blend_ns and self._blend_t0:
+            y_now, y_next = self._blend(t_ns, y_now, y_next)
+        try:
+            u = self.controller.step(y, y_now, y_next)
+        except NonFiniteMeasurementError as exc:
+            counters["nonfinite"] += 1
+            return self._fault_skip("nonfinite", str(exc))
+        self._hist = (self._hist[1], (t_ns, y))
+        tick.y_ref = y_now
+        if abs(y_now - y) > self._e_limit_deg:
+            return self._latch(tick, y, f"tracking error {y_now - y:.2f} deg beyond "
+                               f"tracking_error_limit {self._e_limit_deg:.2f} deg")
+        if is_saturated(u, -self._u_lim, self._u_lim):
+            counters["saturated"] += 1
+            self._sat_run += 1
+            if self._sat_stop_n and self._sat_run >= self._sat_stop_n:
+                self._u_last = u
+                return self._latch(tick, y, f"command saturated at +-{self._u_lim:g} kPa for "
+                                   f"{self._sat_run} samples without a break (the loop has "
+                                   "diverged)")
+        else:
+            self._sat_run = 0
+        self._u_last = u
+        counters["commands"] += 1
+        tick.kind = COMMAND
+        tick.u = u
+        return tick
+
+    # ------------------------------------------------------------------------ helpers
+    def _skip(self) -> Tick:
+        tick = self.tick
+        tick.kind = SKIP
+        tick.u = math.nan
+        return tick
+
+    def _fault_skip(self, key: str, message: str) -> Tick:
+        tick = self._skip()
+        tick.fault = key
+        tick.message = message
+        return tick
+
+    def _hold(self, tick: Tick) -> Tick:
+        self.counters["holds"] += 1
+        self.counters["commands"] += 1
+        tick.kind = HOLD
+        tick.u = self._u_last
+        return tick
+
+    def _plausibility(self, t_ns: int, y: float, last: int | None) -> bool:
+        """Return True if ``y`` is a spike (not to be used); latches a stop on a sensor fault."""
+        prev = self._hist[1]
+        if prev is not None and last is not None and math.isfinite(self._max_step_deg):
+            dt = (t_ns - prev[0]) * 1e-9
+            if abs(y - prev[1]) > self._max_step_deg * dt + 0.5:
+                self.counters["implausible"] += 1
+                self._spikes += 1
+                limit = self.config.implausible_limit
+                reason = (f"angle jumped {y - prev[1]:+.2f} deg in {dt * 1e3:.1f} ms "
+                          f"(faster than max_joint_speed {self.config.max_joint_speed:g} "
+                          "rad/s)")
+                if limit and self._spikes >= limit and not self._stopped:
+                    self._latch(self.tick, prev[1], f"sensor implausible: {reason}, "
+                                f"{self._spikes} samples in a row")
+                else:
+                    self.tick.fault = "implausible"
+                    self.tick.message = f"sample not used: {reason}"
+                return True
+        self._spikes = 0
+        if self._stuck_n:
+            u = self._u_last
+            if y == self._stuck_y:
+                self._stuck_run += 1
+                self._stuck_u_lo = min(self._stuck_u_lo, u)
+                self._stuck_u_hi = max(self._stuck_u_hi, u)
+                if (self._stuck_run >= self._stuck_n and not self._stopped
+                        and self._stuck_u_hi - self._stuck_u_lo > self._stuck_du):
+                    self._latch(self.tick, y, f"sensor stuck: angle unchanged at {y:.3f} deg "
+                                f"for {self._stuck_run} samples while the command moved "
+                                f"{self._stuck_u_hi - self._stuck_u_lo:.1f} kPa")
+            else:
+                self._stuck_y = y
+                self._stuck_run = 0
+                self._stuck_u_lo = self._stuck_u_hi = u
+        return False
+
+    def _reentry(self, t_ns: int, y: float, y_ref: float) -> None:
+        """Hand the loop to the controller from the measured angle and the applied command.
+
+        The first entry starts the controller afresh; later ones (after a stall, a valve hold
+        or a reset) hand over bumplessly and blend the reference from the measured angle.
+        """
+        self._reenter = False
+        self._hist = (None, None)
+        self._blend_t0 = 0
+        if not self.counters["commands"]:
+            self.controller.reset()
+            return
+        u0 = self._u_last if self._u_applied is None else self._u_applied
+        self.controller.handover([y, y], y_ref - y, [u0, u0])
+        if self._blend_ns and abs(y_ref - y) > 1e-9:
+            self._blend_from = y
+            self._blend_t0 = t_ns
+
+    def _blend(self, t_ns: int, y_now: float, y_next: float) -> tuple[float, float]:
+        """Smoothstep blend from the re-entry angle into the reference."""
+        def w(t: int) -> float:
+            x = min(1.0, max(0.0, (t - self._blend_t0) / self._blend_ns))
+            return x * x * (3.0 - 2.0 * x)
+        w_now, w_next = w(t_ns), w(t_ns + self._period_ns)
+        if w_now >= 1.0:
+            self._blend_t0 = 0
+            return y_now, y_next
+        y0 = self._blend_from
+        return y0 + w_now * (y_now - y0), y0 + w_next * (y_next - y0)
+
+    def _resync(self, t_ns: int, y: float) -> None:
+        """Give the controller y(t_k - T) and e(t_k - T) on the nominal grid (linear interp.)."""
+        t_grid = t_ns - self._period_ns
+        older, (t2, y2) = self._hist  # type: ignore[misc]
+        if t_grid >= t2:
+            y_grid = y2 + (y - y2) * (t_grid - t2) / (t_ns - t2)
+        elif older is not None and t_grid >= older[0]:
+            t1, y1 = older
+            y_grid = y1 + (y2 - y1) * (t_grid - t1) / (t2 - t1)
+        else:
+            y_grid = y2
+        r_grid = self.reference.lookup(t_grid, t_ns)[0]
+        if self._blend_t0:
+            r_grid = self._blend(t_grid, r_grid, r_grid)[0]
+        self.controller.resync(y_grid, r_grid - y_grid)
+        self.counters["resyncs"] += 1
+
+    def _latch(self, tick: Tick, y: float, reason: str) -> Tick:
+        """Latch the protective stop and answer this sample with the stop ramp."""
+        self._stopped = True
+        self.stop_angle = y
+        self.stop_reason = reason
+        self._sat_run = 0
+        self.counters["protective_stops"] += 1
+        tick.fault = "protective_stop"
+        tick.message = (f"protective stop: {reason}; ramping dP to 0 at "
+                        f"{self.config.stop_rate * 1e-3:g} kPa/s until ~/reset")
+        return self._stop_tick(tick)
+
+    def _stop_tick(self, tick: Tick) -> Tick:
+        """Answer with the stop ramp: |u| decreases by ``stop_rate·T`` per sample down to 0."""
+        u = self._u_last
+        step = self._stop_step
+        u = 0.0 if abs(u) <= step else u - math.copysign(step, u)
+        self._u_last = u
+        self.counters["protective_stop_samples"] += 1
+        self.counters["commands"] += 1
+        tick.kind = STOP
+        tick.u = u
+        return tick
+
+    def with_config(self, **changes: Any) -> SupervisorConfig:
+        """Return the current configuration with ``changes`` applied (validated)."""
+        return replace(self.config, **changes)
+
+
+SUPERVISOR_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("joint_limit", 1.0, "Protective stop when |theta| exceeds this (latched until "
+              "~/reset); keep it inside the rig's end stops", units="rad",
+              range=(0.01, math.pi), read_only=True),
+    ParamSpec("tracking_error_limit", 0.35, "Protective stop when |y* - y| exceeds this, "
+              "checked before the command goes out; 20 deg is above the 10-15 deg maximum "
+              "errors the paper reports on its rig", units="rad", range=(0.001, 2.0 * math.pi),
+              read_only=True),
+    ParamSpec("saturation_stop", 1.0, "Protective stop when the command stays at the "
+              "u_limit for this long without a break (a diverging loop bangs between the "
+              "limits inside the joint limit); 0 = off", units="s", range=(0.0, 60.0),
+              read_only=True),
+    ParamSpec("stop_speed", 0.5, "Speed bound of a controlled stop: the command ramps to "
+              "dP = 0 at stop_speed / DC gain of the model, so the equilibrium angle the "
+              "joint follows moves no faster than this", units="rad/s", range=(0.01, 5.0),
+              read_only=True),
+    ParamSpec("max_joint_speed", 15.0, "Plausibility: a sample implying a faster joint "
+              "motion (+0.5 deg) is a spike and is not used", units="rad/s",
+              range=(0.1, 1000.0), read_only=True),
+    ParamSpec("implausible_limit", 3, "Spikes in a row that are a sensor fault "
+              "(protective stop)", range=(1, 1000), read_only=True),
+    ParamSpec("stuck_time", 0.25, "Plausibility: a bit-identical angle for this long while "
+              "the command moves by more than stuck_command_change is a stuck sensor "
+              "(protective stop); 0 = off", units="s", range=(0.0, 10.0), read_only=True),
+    ParamSpec("stuck_command_change", 15000.0, "See stuck_time", units="Pa",
+              range=(100.0, 400000.0), read_only=True),
+    ParamSpec("reentry_blend", 0.5, "After a stall, a valve hold or ~/reset the loop "
+              "re-enters from the measured angle and blends into the reference over this "
+              "time (smoothstep)", units="s", range=(0.0, 10.0)),
+    ParamSpec("resync_tolerance", 0.0005, "A sample whose interval to the previous one "
+              "differs from sample_period by more than this puts the law's history back on "
+              "the grid (y(t_k - T) interpolated)", units="s", range=(0.0, 0.1)),
+    ParamSpec("max_sample_gap", 0.0075, "Stamp gap above which samples count as missed: "
+              "floor(gap/T - 0.5) of them", units="s", range=(0.0005, 1.0)),
+    ParamSpec("restart_gap", 0.02, "Stamp gap after which the loop re-enters (bumpless "
+              "hand-over from the measured angle and the applied command)", units="s",
+              range=(0.001, 10.0)),
+)
+"""The supervisor's parameters (node units: rad, Pa, s); the safety limits are read-only."""
+
+
+def supervisor_config(values: Mapping[str, Any]) -> SupervisorConfig:
+    r"""Return the loop's limits from parameter values, the stop ramp from the model's DC gain.
+
+    The stop ramp rate is :math:`\dot u = v_{stop} / K` [kPa/s] with the DC gain
+    :math:`K = \sum b / (1 + \sum a)` [deg/kPa] of the controller's model: the equilibrium
+    angle :math:`K u` then moves at ``stop_speed``.
+
+    Raises
+    ------
+    ValueError
+        For an inconsistent set (gaps), naming the parameters.
+    """
+    den = 1.0 + sum(values["model.a"])
+    dc_gain = abs(sum(values["model.b"]) / den) if den != 0.0 else math.inf
+    rate_kpa = values["stop_speed"] * DEG_PER_RAD / dc_gain if dc_gain > 0.0 else math.inf
+    return SupervisorConfig.from_values({**values, "stop_rate": rate_kpa * PA_PER_KPA})
+
+
+def loop_status(loop: ControlLoop, since: Mapping[str, int], *, sample_age: float,
+                sample_timeout: float, latency_p99_ms: float, latency_warn_ms: float,
+                joint: str, joints_seen: list[str]) -> tuple[str, str]:
+    """Return the loop's ``/diagnostics`` level (``OK``, ``WARN``, ``ERROR``) and message.
+
+    ``since`` holds the counter increments since the last report; the worst condition wins:
+    a latched stop, samples for another joint only, no samples for ``sample_timeout`` [s],
+    non-finite samples; then no or stale reference, spikes, latency, missed samples.
+    """
+    if loop.stopped:
+        return "ERROR", f"protective stop latched ({loop.stop_reason}): call ~/reset"
+    if since.get("wrong_joint", 0) and not since["samples"]:
+        return "ERROR", (f"joint_states carries joints {joints_seen}, not {joint!r}: check "
+                         "joint_name (config/joint.yaml)")
+    if loop.counters["samples"] and sample_age > sample_timeout:
+        return "ERROR", f"no joint_states for {sample_age:.2f} s: no command"
+    if since["nonfinite"]:
+        return "ERROR", f"{since['nonfinite']} non-finite samples: no command for them"
+    if since["no_reference"]:
+        return "WARN", "no reference: no command (valve driver holds P0)"
+    if since["reference_stale"]:
+        return "WARN", f"stale reference for {since['reference_stale']} samples"
+    if since["implausible"]:
+        return "WARN", f"{since['implausible']} implausible angle samples not used"
+    if latency_p99_ms > latency_warn_ms:
+        return "WARN", (f"sample->command latency p99 {latency_p99_ms:.3f} ms exceeds "
+                        f"latency_warn {latency_warn_ms:.3f} ms")
+    if since["missed_samples"]:
+        return "WARN", f"{since['missed_samples']} missed samples"
+    if loop.counters["samples"] == 0:
+        return "OK", "waiting for joint_states"
+    return "OK", f"{getattr(loop.controller, 'mode', 'loop')} running"

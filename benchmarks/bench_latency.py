@@ -124,11 +124,12 @@ def run_bare(layout: str, duration: float, executor_kind: str) -> dict:
 
 def run_pam(layout: str, duration: float, executor_kind: str) -> dict:
     """Run bringup on the fake rig; returns the valve driver's latencies and sample stamps."""
-    from pam_control import bringup
+    from pam_control.launcher.config import RunConfig
+    from pam_control.launcher.graph import run
 
-    cfg = bringup.RunConfig(layout=layout, duration=duration, executor=executor_kind,
-                            out="", plot=False, quiet=True)
-    summary = bringup.run(cfg)
+    cfg = RunConfig(layout=layout, duration=duration, executor=executor_kind,
+                    out="", plot=False, quiet=True)
+    summary = run(cfg)
     rows = summary["rows"]
     return {"latency_ms": summary["latency_ms_samples"], "stamps": list(rows[:, 0]),
             "rmse": summary["rmse_deg"]}

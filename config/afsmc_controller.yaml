@@ -1,32 +1,50 @@
 # afsmc_controller parameters (ROS 2 params file; defaults = the code's, see msg_docs/afsmc_controller.md).
 # Topics are SI (rad, Pa); the gains and the model are in the model units of Table 1 (deg, kPa).
+# joint_name and joint_limit come from config/joint.yaml (the joint description every node reads).
+# Safety limits are read-only: they are set here or with -p at start, never loosened at run time.
 /**:
   ros__parameters:
-    mode: afsmc                  # afsmc | smc | pid, runtime switch (bumpless)
+    mode: afsmc                     # afsmc | smc | pid | afsmc_dc | smc_dc
+    sample_timeout: 0.1             # [s]
+    latency_warn: 0.002             # [s]
+    stats_window: 2000              # read-only
+    tracking_error_limit: 0.35      # [rad], read-only
+    saturation_stop: 1.0            # [s], read-only
+    stop_speed: 0.5                 # [rad/s], read-only
+    max_joint_speed: 15.0           # [rad/s], read-only
+    implausible_limit: 3            # read-only
+    stuck_time: 0.25                # [s], read-only
+    stuck_command_change: 15000.0   # [Pa], read-only
+    reentry_blend: 0.5              # [s]
+    resync_tolerance: 0.0005        # [s]
+    max_sample_gap: 0.0075          # [s]
+    restart_gap: 0.02               # [s]
     model:
-      a: [-1.9345, 0.9765]       # ARX a1, a2 (Eq. 9, Table 1) [-]
-      b: [0.0126, 0.0124]        # ARX b1, b2 (Eq. 9, Table 1) [deg/kPa]
+      a: [-1.9345, 0.9765]
+      b: [0.0126, 0.0124]           # [deg/kPa]
+      dead_time: 0.0                # [s]
+      lag_tau: 0.0                  # [s]
+    u_limit: 200000.0               # [Pa]
+    sample_period: 0.005            # [s], read-only
     afsmc:
-      k_sw: 0.5                  # reaching-law gain K_sw (Table 2) [-]
-      alpha: 0.1                 # sliding surface, 0 < alpha < 1 (Table 2) [-]
-      phi: 0.04                  # adaptation rate (Table 2) [-]
-      update_weights: previous   # Eq. 21 on W(s_k-1) (Eq. 36 holds); current = as printed
+      k_sw: 0.5
+      alpha: 0.1
+      phi: 0.04
+      update_weights: previous      # current | previous
     smc:
-      k_sw: 0.5                  # [-]
-      alpha: 0.1                 # [-]
+      k_sw: 0.5
+      alpha: 0.1
     pid:
-      kp: 2.0                    # [kPa/deg]
-      ki: 20.0                   # [kPa/(deg s)]
-      kd: 0.06                   # [kPa s/deg]
-      derivative_tau: 0.01       # [s]
-    u_limit: 200000.0            # |dP| limit [Pa] (P0)
-    sample_period: 0.005         # [s], read-only
-    joint_name: pam_joint        # read-only
-    joint_limit: 1.0             # protective stop beyond |theta| [rad]
-    tracking_error_limit: 0.35   # protective stop beyond |y* - y| (20 deg) [rad]
-    saturation_stop: 1.0         # protective stop after this long at the u_limit [s]; 0 = off
-    resync_tolerance: 0.0005     # off-grid samples (|gap - T| > this) are put back on the grid [s]
-    max_sample_gap: 0.0075       # gaps above this count floor(gap/T - 0.5) missed samples [s]
-    restart_gap: 0.02            # gaps above this reset the controller [s]
-    latency_warn: 0.0005         # WARN when p99 sample->command latency exceeds this [s]
-    stats_window: 2000           # samples in the latency/cost statistics, read-only
+      kp: 2.0                       # [kPa/deg]
+      ki: 20.0                      # [kPa/(deg s)]
+      kd: 0.06                      # [kPa s/deg]
+      derivative_tau: 0.01          # [s]
+    afsmc_dc:
+      k_sw: 0.0
+      alpha: 0.1
+      preview: true
+      phi: 0.04
+    smc_dc:
+      k_sw: 0.0
+      alpha: 0.1
+      preview: true

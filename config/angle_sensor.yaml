@@ -3,7 +3,6 @@
 /**:
   ros__parameters:
     autostart: true               # read-only; false when a lifecycle manager drives transitions
-    joint_name: "pam_joint"       # read-only
     sample_period: 0.005          # [s] read-only; the loop's sampling clock (steady timer)
     sample_timeout: 0.002         # [s] longest wait for the ADC answer to a SYNC
     calibration:                  # theta = direction * (counts - offset_counts) * rad_per_count

@@ -17,5 +17,4 @@
     publish_rate: 5.0            # [Hz], read-only
     point_spacing: 0.025         # window point spacing [s], read-only (Hermite interpolation)
     sample_period: 0.005         # the loop's sample time [s], read-only
-    joint_name: pam_joint        # read-only
     autostart: true              # read-only

@@ -63,7 +63,7 @@ def test_make_runs_validation() -> None:
     assert len(specs) == 6 * 2 * 2 and specs[0].key == "paper/sine-0.1/afsmc"
     assert len({s.key for s in specs}) == len(specs)
     with pytest.raises(ValueError, match="^controllers:"):
-        make_runs(select_scenarios("fig9"), controllers=["pid"])
+        make_runs(select_scenarios("fig9"), controllers=["lqr"])
     with pytest.raises(ValueError, match="^duration:"):
         make_runs(select_scenarios("fig9"), duration=0.0)
 

@@ -20,11 +20,12 @@ import numpy as np
 import pytest
 from pam_test_utils import REPO, spin_until
 
-from pam_control.bringup import Graph, RunConfig
 from pam_control.core import metrics
 from pam_control.core.trajectories import make_trajectory
 from pam_control.core.units import DEG_PER_RAD, P0_PA
 from pam_control.experiments.offline import build_controller
+from pam_control.launcher.config import RunConfig
+from pam_control.launcher.graph import Graph
 from pam_control.rig.physics import RigModel
 from pam_control.rig.presets import load_preset
 from pam_control.sim.closed_loop import simulate

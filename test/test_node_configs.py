@@ -33,17 +33,37 @@ def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _joint_description() -> dict[str, Any]:
+    return _flatten(yaml.safe_load((REPO / "config" / "joint.yaml").read_text())
+                    ["/**"]["ros__parameters"])
+
+
+def test_joint_description_is_read_by_the_nodes_with_the_code_defaults() -> None:
+    """Every key of config/joint.yaml is declared, with that default, by a node of the graph."""
+    declared: dict[str, list[Any]] = {}
+    for name in NODES:
+        for spec in importlib.import_module(f"pam_control.nodes.{name}").PARAMS:
+            declared.setdefault(spec.name, []).append(spec.default)
+    for key, value in _joint_description().items():
+        assert key in declared, f"joint.yaml: {key} is read by no node"
+        assert all(d == value and type(d) is type(value) for d in declared[key]), key
+
+
 @pytest.mark.parametrize("name", sorted(NODES))
 def test_config_yaml_states_the_code_defaults(name: str, ros_context: Any) -> None:
     module = importlib.import_module(f"pam_control.nodes.{name}")
     path = REPO / "config" / f"{name}.yaml"
     in_file = _flatten(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
     defaults = {spec.name: spec.default for spec in module.PARAMS}
+    joint = {k: v for k, v in _joint_description().items() if k in defaults}
+    assert not set(joint) & set(in_file), "the joint description has one home: joint.yaml"
+    in_file.update(joint)
     assert set(in_file) == set(defaults)
     for key, value in in_file.items():
         assert (value, type(value)) == (defaults[key], type(defaults[key])), key
     node = getattr(module, NODES[name])(
-        context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+        context=ros_context, cli_args=["--ros-args", "--params-file", str(path),
+                                       "--params-file", str(REPO / "config" / "joint.yaml")])
     try:
         for spec in module.PARAMS:
             value = node.get_parameter(spec.name).value

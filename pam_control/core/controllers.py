@@ -959,7 +959,7 @@ class JointController:
 
 
 def _history_depth(controller: Any) -> int:
-    """Return the samples of history a controller's model needs (max ARX order; 2 if it has none)."""
+    """Return the history a controller's model needs (max ARX order; 2 if it has none)."""
     model = getattr(controller, "model", None)
     if model is None:
         return 2

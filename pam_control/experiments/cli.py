@@ -192,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.mode == "graph":
         try:
             importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
-            from pam_control.bringup import install_stop_handlers
+            from pam_control.launcher.graph import install_stop_handlers
 
             install_stop_handlers()
         except ModuleNotFoundError as exc:

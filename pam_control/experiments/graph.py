@@ -14,10 +14,13 @@ import time
 
 import numpy as np
 
-from pam_control.bringup import Graph, RunConfig, call_trigger
+from pam_control.core import metrics
+from pam_control.core.state_layout import columns
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA
 from pam_control.experiments import offline
 from pam_control.experiments.scenarios import RunSpec
+from pam_control.launcher.config import RunConfig
+from pam_control.launcher.graph import Graph, call_trigger
 from pam_control.sim.closed_loop import LoadStep, SimResult, detect_divergence
 
 #: Layout and executor :func:`run_spec` uses when none is given (the CLI's ``--layout``).
@@ -32,17 +35,18 @@ def run_config(spec: RunSpec, layout: str, executor: str) -> RunConfig:
     ``amplitude`` is its first component, 20°); the sine uses the run's amplitude.
     """
     kind = spec.scenario.kind
+    mode, fixed = offline.OFFLINE_VARIANTS.get(spec.controller, (spec.controller, {}))
+    rig = offline.build_rig(spec).params
     return RunConfig(
-        layout=layout, duration=spec.duration,
-        mode="afsmc" if spec.controller == "afsmc_prev" else spec.controller, trajectory=kind,
+        layout=layout, duration=spec.duration, mode=mode, trajectory=kind,
         frequency=spec.scenario.frequency,
         amplitude_deg=spec.amplitude if kind == "sine" else 20.0,
         preset=spec.rig_preset, namespace="/pam_experiment", executor=executor,
         out="", plot=False, quiet=True,
         set_params={"fake_hardware": {"seed": int(spec.seed)},
-                    # the same law as the offline run: Eq. 21 as printed for "afsmc"
-                    "afsmc_controller": {"afsmc.update_weights": (
-                        "previous" if spec.controller == "afsmc_prev" else "current")}})
+                    # the same law as the offline run (Eq. 21 as printed for "afsmc"), with
+                    # the rig's regulator timing for the modes that model it
+                    "afsmc_controller": {**fixed, **offline.rig_timing(rig)}})
 
 
 def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = None
@@ -84,7 +88,7 @@ def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = No
             graph.spin_for(spec.duration - t_load)
         else:
             graph.spin_for(spec.duration)
-        rows = np.asarray(graph.recorder.rows, dtype=float)
+        rows = graph.recorder.array()
         truth = list(graph.recorder.true_theta)
         valve = graph.nodes["valve_driver"]
         latencies_ms = np.asarray(valve.latency_samples_ns(), dtype=float) * 1e-6
@@ -105,17 +109,17 @@ def _to_result(spec: RunSpec, rows: np.ndarray, truth: list[tuple[float, float]]
                latencies_ms: np.ndarray, end_stop_deg: float, load_step: LoadStep | None,
                wall: float, layout: str) -> SimResult:
     """Convert recorded ``afsmc_controller/state`` rows (SI) to a :class:`SimResult` (deg, kPa)."""
-    t_abs = rows[:, 0]
+    col = columns(rows)
+    t_abs = col["t_sample"]
     t = t_abs - t_abs[0]
     theta = _true_angle_at(t_abs, truth)
-    u = rows[:, 6] * KPA_PER_PA
+    u = col["u"] * KPA_PER_PA
     diverged, reason, div_time = detect_divergence(u, theta, spec.dt, -200.0, 200.0,
                                                    end_stop_deg)
-    lat = {"p50": float(np.median(latencies_ms)) if latencies_ms.size else float("nan"),
-           "p99": float(np.percentile(latencies_ms, 99)) if latencies_ms.size else float("nan")}
+    lat = metrics.latency_stats(latencies_ms)
     return SimResult(
-        t=t, y_ref=rows[:, 1] * DEG_PER_RAD, y=rows[:, 2] * DEG_PER_RAD, u=u,
-        p_hat=rows[:, 5] * DEG_PER_RAD, e=rows[:, 3] * DEG_PER_RAD, s=rows[:, 4] * DEG_PER_RAD,
+        t=t, y_ref=col["y_ref"] * DEG_PER_RAD, y=col["y"] * DEG_PER_RAD, u=u,
+        p_hat=col["p_hat"] * DEG_PER_RAD, e=col["e"] * DEG_PER_RAD, s=col["s"] * DEG_PER_RAD,
         theta=theta, dt=spec.dt, latency=lat["p50"] * 1e-3, duration=spec.duration,
         diverged=diverged, divergence_reason=reason, divergence_time=div_time,
         load_step=load_step, wall_time=wall,

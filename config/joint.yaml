@@ -1,0 +1,6 @@
+# The joint description: one file every node of the graph reads (bringup and the launch file
+# pass it to each node after the node's own file). Names and limits in SI units (rad).
+/**:
+  ros__parameters:
+    joint_name: pam_joint        # joint_states name, reference/trajectory joint (read-only)
+    joint_limit: 1.0             # range of motion |theta| <= joint_limit [rad] (read-only)

@@ -161,6 +161,10 @@ class Registry:
         for mode in modes:
             self.register(mode)
 
+    def extended(self, *modes: ControllerMode) -> Registry:
+        """Return a new registry: these modes after this one's."""
+        return Registry((*self, *modes))
+
     def register(self, mode: ControllerMode) -> ControllerMode:
         """Add ``mode`` (its name must be new); returns it."""
         if mode.name in self._modes:

@@ -66,6 +66,8 @@ STOP = 2
 SKIP = 3
 """Tick kind: no command for this sample (out of order, non-finite, no reference yet)."""
 
+_ON_GRID, _OFF_GRID, _REENTER = 0, 1, 2  # sample timing seen by ControlLoop._admit
+
 COUNTERS: tuple[str, ...] = (
     "samples", "commands", "missed_samples", "restarts", "resyncs", "out_of_order",
     "nonfinite", "implausible", "no_reference", "reference_stale", "reference_early",
@@ -336,70 +338,95 @@ class ControlLoop:
         """Supervise and control sample ``y`` [deg] stamped ``t_ns``; returns :attr:`tick`."""
         tick = self.tick
         tick.fault = None
-        counters = self.counters
-        last = self._last_t
-        off_grid = False
-        reenter = self._reenter
-        if last is not None:
-            gap = t_ns - last
-            if gap <= 0:
-                counters["out_of_order"] += 1
-                return self._skip()
-            if gap > self._max_gap_ns:
-                period = self._period_ns
-                counters["missed_samples"] += max(0, (2 * gap - period) // (2 * period))
-            if gap > self._restart_gap_ns:
-                reenter = True
-                counters["restarts"] += 1
-            else:
-                off_grid = abs(gap - self._period_ns) > self._resync_tol_ns
-        counters["samples"] += 1
-        if not math.isfinite(y):
-            self._last_t = t_ns
-            counters["nonfinite"] += 1
-            if self._stopped:
-                return self._stop_tick(tick)
-            return self._fault_skip("nonfinite", f"non-finite joint angle {y!r} at "
-                                    f"t={t_ns * 1e-9:.6f}: no command (the valve driver "
-                                    "holds its last command)")
-        if self._plausibility(t_ns, y, last):
-            self._last_t = t_ns
-            return self._hold(tick) if not self._stopped else self._stop_tick(tick)
-        self._last_t = t_ns
-        self.last_y = y
+        timing = self._admit(t_ns, y)
+        if timing is None:
+            return tick
         if self._stopped:
             return self._stop_tick(tick)
         if abs(y) > self._joint_limit_deg:
             return self._latch(tick, y, f"|theta| = {abs(y) / DEG_PER_RAD:.4f} rad > "
                                f"joint_limit {self.config.joint_limit:.4f} rad")
         y_now, y_next, status = self.reference.lookup(t_ns, t_ns + self._period_ns)
-        if status != COVERED:
-            if status == NO_WINDOW:
-                counters["no_reference"] += 1
-                self._hist = (self._hist[1], (t_ns, y))
-                return self._fault_skip("no_reference", "no reference received yet: no "
-                                        "command (the valve driver holds P0)")
-            if status == STALE:
-                counters["reference_stale"] += 1
-                tick.fault = "reference_stale"
-                tick.message = "reference no longer covers t_k + T: holding its last point"
-            elif status == EARLY:
-                counters["reference_early"] += 1
-        if reenter:
+        if status != COVERED and self._reference_fault(status, t_ns, y):
+            return tick
+        if timing == _REENTER:
             self._reentry(t_ns, y, y_now)
-        elif off_grid and self._hist[1] is not None:
+        elif timing == _OFF_GRID and self._hist[1] is not None:
             self._resync(t_ns, y)
         if self._blend_ns and self._blend_t0:
             y_now, y_next = self._blend(t_ns, y_now, y_next)
         try:
             u = self.controller.step(y, y_now, y_next)
         except NonFiniteMeasurementError as exc:
-            counters["nonfinite"] += 1
+            self.counters["nonfinite"] += 1
             return self._fault_skip("nonfinite", str(exc))
         self._hist = (self._hist[1], (t_ns, y))
         tick.y_ref = y_now
-        if abs(y_now - y) > self._e_limit_deg:
-            return self._latch(tick, y, f"tracking error {y_now - y:.2f} deg beyond "
+        return self._check_command(tick, y, y_now, u)
+
+    def _admit(self, t_ns: int, y: float) -> int | None:
+        """Sample-time bookkeeping and plausibility; None if the tick is answered already.
+
+        Returns :data:`_ON_GRID`, :data:`_OFF_GRID` or :data:`_REENTER` otherwise.
+        """
+        counters = self.counters
+        last = self._last_t
+        timing = _REENTER if self._reenter else _ON_GRID
+        if last is not None:
+            gap = t_ns - last
+            if gap <= 0:
+                counters["out_of_order"] += 1
+                self._skip()
+                return None
+            if gap > self._max_gap_ns:
+                period = self._period_ns
+                counters["missed_samples"] += max(0, (2 * gap - period) // (2 * period))
+            if gap > self._restart_gap_ns:
+                timing = _REENTER
+                counters["restarts"] += 1
+            elif timing != _REENTER and abs(gap - self._period_ns) > self._resync_tol_ns:
+                timing = _OFF_GRID
+        counters["samples"] += 1
+        self._last_t = t_ns
+        if not math.isfinite(y):
+            counters["nonfinite"] += 1
+            if self._stopped:
+                self._stop_tick(self.tick)
+            else:
+                self._fault_skip("nonfinite", f"non-finite joint angle {y!r} at "
+                                 f"t={t_ns * 1e-9:.6f}: no command (the valve driver holds "
+                                 "its last command)")
+            return None
+        if self._plausibility(t_ns, y, last):
+            if self._stopped:
+                self._stop_tick(self.tick)
+            else:
+                self._hold(self.tick)
+            return None
+        self.last_y = y
+        return timing
+
+    def _reference_fault(self, status: int, t_ns: int, y: float) -> bool:
+        """Count a reference that does not cover the sample; True if there is none at all."""
+        if status == NO_WINDOW:
+            self.counters["no_reference"] += 1
+            self._hist = (self._hist[1], (t_ns, y))
+            self._fault_skip("no_reference", "no reference received yet: no command (the "
+                             "valve driver holds P0)")
+            return True
+        if status == STALE:
+            self.counters["reference_stale"] += 1
+            self.tick.fault = "reference_stale"
+            self.tick.message = "reference no longer covers t_k + T: holding its last point"
+        elif status == EARLY:
+            self.counters["reference_early"] += 1
+        return False
+
+    def _check_command(self, tick: Tick, y: float, y_ref: float, u: float) -> Tick:
+        """Following error and saturation checks before the command ``u`` [kPa] goes out."""
+        counters = self.counters
+        if abs(y_ref - y) > self._e_limit_deg:
+            return self._latch(tick, y, f"tracking error {y_ref - y:.2f} deg beyond "
                                f"tracking_error_limit {self._e_limit_deg:.2f} deg")
         if is_saturated(u, -self._u_lim, self._u_lim):
             counters["saturated"] += 1

@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 from pam_control.core.metrics import LatencyRing
 from pam_control.core.params import ParamSpec
 from pam_control.core.reference_window import WindowStore, window_from_trajectory
-from pam_control.core.registry import REGISTRY, JointController
+from pam_control.core.registry import REGISTRY, JointController, Registry
 from pam_control.core.state_layout import MODE_INDEX_STOPPED, fill_state, labels
 from pam_control.core.supervisor import (
     SKIP,
@@ -46,9 +46,16 @@ from pam_control.nodes.runtime import run_node
 
 NODE_NAME = "afsmc_controller"
 
+
+
+def node_params(registry: Registry = REGISTRY) -> tuple[ParamSpec, ...]:
+    """Return every parameter: the mode, the node's, the supervisor's, the registry's."""
+    mode = ParamSpec("mode", "afsmc", "Active controller mode (registry); switches at runtime "
+                     "without a jump (bumpless hand-over)", choices=registry.names)
+    return (mode, *NODE_PARAMS, *SUPERVISOR_PARAMS, *registry.specs())
+
+
 NODE_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("mode", "afsmc", "Active controller mode (registry); switches at runtime "
-              "without a jump (bumpless hand-over)", choices=REGISTRY.names),
     ParamSpec("joint_name", "pam_joint", "Joint to control in joint_states and reference "
               "(config/joint.yaml, shared by every node)", read_only=True),
     ParamSpec("sample_timeout", 0.1, "ERROR on /diagnostics when no joint_states arrived "
@@ -59,8 +66,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               range=(10, 1_000_000), read_only=True),
 )
 
-PARAMS: tuple[ParamSpec, ...] = (*NODE_PARAMS, *SUPERVISOR_PARAMS, *REGISTRY.specs())
-"""Every parameter: the node's, the supervisor's, the registry's (shared model, per mode)."""
+PARAMS: tuple[ParamSpec, ...] = node_params(REGISTRY)
+"""Every parameter of the node with the package's registry (``--help``, config test)."""
 
 
 class AfsmcController(Node):
@@ -68,20 +75,23 @@ class AfsmcController(Node):
 
     Parameters
     ----------
+    registry : Registry
+        The controller modes (default the package's :data:`REGISTRY`).
     **kwargs
         Passed to :class:`rclpy.node.Node` (``context``, ``namespace``, ``cli_args``,
         ``parameter_overrides``, ...).
     """
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, registry: Registry = REGISTRY, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
+        self.registry = registry
         self._candidates: dict[str, tuple[tuple[Any, ...], Any]] = {}
-        self.params = ParameterTable(self, PARAMS, cross_check=self._cross_check,
-                                     on_change=self._on_params)
+        self.params = ParameterTable(self, node_params(registry),
+                                     cross_check=self._cross_check, on_change=self._on_params)
         p = self.params.values
         self._joint = p["joint_name"]
         self._period_ns = round(p["sample_period"] * 1e9)
-        controllers = {m.name: self._candidate(m.name, p) for m in REGISTRY}
+        controllers = {m.name: self._candidate(m.name, p) for m in registry}
         self._windows = WindowStore(depth=3)
         self.loop = ControlLoop(JointController(controllers, p["mode"]),
                                 supervisor_config(p), self._windows)
@@ -92,7 +102,8 @@ class AfsmcController(Node):
         self._cost = LatencyRing(p["stats_window"])
         self._last_rx = math.nan
         self._clock = self.get_clock()
-        n_rules = self.loop.controller.controllers["afsmc"].fuzzy.n_rules
+        n_rules = max((len(getattr(c, "D", ())) for c in controllers.values()
+                       if getattr(c, "adaptive", False)), default=0)
         self._cmd = FluidPressure()
         self._state_msg = Float64MultiArray(layout=MultiArrayLayout(dim=[MultiArrayDimension(
             label=",".join(labels(n_rules)), size=len(labels(n_rules)),
@@ -109,7 +120,7 @@ class AfsmcController(Node):
     # ------------------------------------------------------------------ parameters
     def _candidate(self, mode: str, values: Mapping[str, Any]) -> Any:
         """Return the controller of ``mode`` for ``values``: the one validated, else a new one."""
-        entry = REGISTRY[mode]
+        entry = self.registry[mode]
         key = tuple(_hashable(values[k]) for k in entry.keys)
         cached = self._candidates.pop(mode, None)
         if cached is not None and cached[0] == key:
@@ -118,7 +129,7 @@ class AfsmcController(Node):
 
     def _changed_modes(self, values: Mapping[str, Any]) -> list[str]:
         old = self.params.values
-        return [m.name for m in REGISTRY if any(values[k] != old[k] for k in m.keys)]
+        return [m.name for m in self.registry if any(values[k] != old[k] for k in m.keys)]
 
     def _cross_check(self, values: dict[str, Any]) -> str | None:
         try:
@@ -126,7 +137,7 @@ class AfsmcController(Node):
             if getattr(self, "loop", None) is None:
                 return None
             for mode in self._changed_modes(values):
-                entry = REGISTRY[mode]
+                entry = self.registry[mode]
                 key = tuple(_hashable(values[k]) for k in entry.keys)
                 self._candidates[mode] = (key, entry.build(values))
         except ValueError as exc:
@@ -137,7 +148,7 @@ class AfsmcController(Node):
     def _on_params(self, changed: dict[str, Any]) -> None:
         values = self.params.values
         core = self.loop.controller
-        rebuilt = [m.name for m in REGISTRY if any(k in changed for k in m.keys)]
+        rebuilt = [m.name for m in self.registry if any(k in changed for k in m.keys)]
         for mode in rebuilt:
             core.replace(mode, self._candidate(mode, values))
         if "mode" in changed:
@@ -182,7 +193,7 @@ class AfsmcController(Node):
             core = self.loop.controller
             fill_state(self._state, t_ns, tick.y_ref if not stopped else math.nan,
                        y_rad * DEG_PER_RAD, None if stopped else core.active, tick.u,
-                       latency, MODE_INDEX_STOPPED if stopped else REGISTRY.index(core.mode))
+                       latency, MODE_INDEX_STOPPED if stopped else self.registry.index(core.mode))
             self._state_pub.publish(self._state_msg)
 
     def _report(self, key: str, message: str) -> None:

@@ -268,6 +268,45 @@ def simulate(
     ValueError
         Non-positive ``dt``/``duration``, negative ``latency``, or ``seed`` not applicable.
     """
+    load_step = _check_run(dt, duration, latency, load_step)
+    rig = _prepared_rig(rig, seed)
+    params = getattr(rig, "params", None)
+    cal = adc_calibration(params) if calibration is None else calibration
+    if p0_pa is None:
+        p0_pa = float(getattr(params, "p0", P0_PA))
+    u_min = float(getattr(controller, "u_min", -200.0))
+    u_max = float(getattr(controller, "u_max", 200.0))
+    if reset:
+        rig.reset()
+        controller.reset()
+    n = int(round(duration / dt))
+    t_rel = np.arange(n + 1) * dt
+    refs = _reference_samples(trajectory, t_rel)
+    period_ns = round(dt * 1e9)
+    sup = supervisor or SupervisorConfig.unsupervised(dt, max(abs(u_min), abs(u_max)) * PA_PER_KPA)
+    loop = ControlLoop(controller, sup, ArrayReference(refs, 0, period_ns), resume=not reset)
+    wall0 = time.perf_counter()
+    rec, nonfinite_at = _run_samples(loop, rig, refs, n, dt, latency, load_step, p0_pa, cal)
+    wall = time.perf_counter() - wall0
+    m = len(rec["y"])
+    arr = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    if nonfinite_at is not None:
+        diverged, reason, div_time = True, "non-finite state", nonfinite_at * dt
+    else:
+        diverged, reason, div_time = detect_divergence(arr["u"], arr["theta"], dt, u_min, u_max,
+                                                       _end_stop_deg(params))
+    return SimResult(
+        t=t_rel[:m].copy(), y_ref=np.asarray(refs[:m], dtype=float), y=arr["y"], u=arr["u"],
+        p_hat=arr["p_hat"], e=arr["e"], s=arr["s"], theta=arr["theta"], dt=float(dt),
+        latency=float(latency), duration=float(duration), diverged=diverged,
+        divergence_reason=reason, divergence_time=div_time, load_step=load_step, u_min=u_min,
+        u_max=u_max, wall_time=wall,
+    )
+
+
+def _check_run(dt: float, duration: float, latency: float,
+               load_step: LoadStep | tuple[float, float] | None) -> LoadStep | None:
+    """Validate the run's timing; return the load step as a :class:`LoadStep`."""
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt: must be a positive finite sample time (got {dt!r})")
     if not (duration > 0.0 and math.isfinite(duration)):
@@ -276,70 +315,55 @@ def simulate(
         raise ValueError(f"latency: must be >= 0 and finite (got {latency!r})")
     if load_step is not None and not isinstance(load_step, LoadStep):
         load_step = LoadStep(float(load_step[0]), float(load_step[1]))
+    return load_step
 
+
+def _prepared_rig(rig: Any, seed: int | None) -> Any:
+    """Return a ``RigModel`` for ``rig`` (built from ``RigParams`` if needed), reseeded."""
     if not hasattr(rig, "advance_to"):
         from pam_control.rig.physics import RigModel
 
-        rig = RigModel(rig, seed=0 if seed is None else int(seed))
-    elif seed is not None:
+        return RigModel(rig, seed=0 if seed is None else int(seed))
+    if seed is not None:
         reseed = getattr(rig, "reseed", None)
         if not callable(reseed):
             raise ValueError("seed: this rig takes its seed at construction; build a new one")
         reseed(int(seed))
+    return rig
 
-    params = getattr(rig, "params", None)
-    cal = adc_calibration(params) if calibration is None else calibration
-    end_stop = _end_stop_deg(params)
-    if p0_pa is None:
-        p0_pa = float(getattr(params, "p0", P0_PA))
-    u_min = float(getattr(controller, "u_min", -200.0))
-    u_max = float(getattr(controller, "u_max", 200.0))
 
-    if reset:
-        rig.reset()
-        controller.reset()
-    t0 = float(rig.t)
-    n = int(round(duration / dt))
-    ks = np.arange(n + 1)
-    t_rel = ks * dt
+def _reference_samples(trajectory: Callable[[float], float], t_rel: np.ndarray) -> list[float]:
+    """θ*(t) [deg] at the run's sample times (vectorised when the trajectory allows)."""
     position = getattr(trajectory, "position", None)
     if callable(position):
         ref = np.asarray(position(t_rel), dtype=float).reshape(-1)
-        if ref.size != n + 1:
-            ref = np.full(n + 1, 0.0) + ref
-        refs: list[float] = ref.tolist()
-    else:
-        refs = [float(trajectory(float(tk))) for tk in t_rel]
+        if ref.size != t_rel.size:
+            ref = np.full(t_rel.size, 0.0) + ref
+        return ref.tolist()
+    return [float(trajectory(float(tk))) for tk in t_rel]
 
-    period_ns = round(dt * 1e9)
-    sup = supervisor or SupervisorConfig.unsupervised(dt, max(abs(u_min), abs(u_max)) * PA_PER_KPA)
-    loop = ControlLoop(controller, sup, ArrayReference(refs, 0, period_ns), resume=not reset)
+
+def _run_samples(loop: ControlLoop, rig: Any, refs: list[float], n: int, dt: float,
+                 latency: float, load_step: LoadStep | None, p0_pa: float,
+                 cal: AdcCalibration) -> tuple[dict[str, list[float]], int | None]:
+    """Run the sample loop (module docstring, steps 1-5).
+
+    Returns the records and the index of the sample whose state was non-finite, if one ended
+    the run.
+    """
+    controller = loop.controller
     terms = getattr(controller, "active", controller)
-    has_e = hasattr(terms, "e")
-    has_s = hasattr(terms, "s")
-    has_p = hasattr(terms, "p_hat")
-    rec_y: list[float] = []
-    rec_u: list[float] = []
-    rec_e: list[float] = []
-    rec_s: list[float] = []
-    rec_p: list[float] = []
-    rec_th: list[float] = []
-
+    has_e, has_s, has_p = (hasattr(terms, k) for k in ("e", "s", "p_hat"))
+    rec: dict[str, list[float]] = {k: [] for k in ("y", "u", "e", "s", "p_hat", "theta")}
     nan = math.nan
-    deg = DEG_PER_RAD
     cal_off, cal_gain = cal.offset_counts, cal.gain_rad * DEG_PER_RAD
-    loop_step = loop.step
-    advance = rig.advance_to
-    sample = rig.sample_adc
-    setp = rig.set_valve_setpoints
+    period_ns = round(dt * 1e9)
+    advance, sample, setp = rig.advance_to, rig.sample_adc, rig.set_valve_setpoints
     pending: deque[tuple[float, float]] = deque()
+    t0 = float(rig.t)
     load_at = None if load_step is None else t0 + load_step.time
-    diverged = False
-    reason: str | None = None
-    div_time: float | None = None
     u_hold = 0.0
-    wall0 = time.perf_counter()
-
+    nonfinite_at: int | None = None
     for k in range(n):
         tk = t0 + k * dt
         if load_at is not None and load_at <= tk:
@@ -350,57 +374,29 @@ def simulate(
             load_at = None
         _drain(pending, tk, advance, setp, p0_pa)
         advance(tk)
-        theta_deg = rig.theta * deg
+        theta_deg = rig.theta * DEG_PER_RAD
         y = (sample() - cal_off) * cal_gain
         if not (math.isfinite(y) and math.isfinite(theta_deg)):
-            diverged, reason, div_time = True, "non-finite state", k * dt
+            nonfinite_at = k
             break
-        tick = loop_step(k * period_ns, y)
-        u = u_hold if tick.kind == SKIP else tick.u
-        u_hold = u
+        tick = loop.step(k * period_ns, y)
+        u = u_hold = u_hold if tick.kind == SKIP else tick.u
         terms = getattr(controller, "active", controller)
-        rec_y.append(y)
-        rec_u.append(u)
-        rec_th.append(theta_deg)
-        rec_e.append(terms.e if has_e else refs[k] - y)
-        rec_s.append(terms.s if has_s else nan)
-        rec_p.append(terms.p_hat if has_p else nan)
+        rec["y"].append(y)
+        rec["u"].append(u)
+        rec["theta"].append(theta_deg)
+        rec["e"].append(terms.e if has_e else refs[k] - y)
+        rec["s"].append(terms.s if has_s else nan)
+        rec["p_hat"].append(terms.p_hat if has_p else nan)
         pending.append((tk + latency, u))
         if latency < dt and pending:
             t_apply, u_apply = pending.popleft()
             advance(t_apply)
             setp(*muscle_pressures(u_apply * PA_PER_KPA, p0_pa))
     _drain(pending, t0 + n * dt, advance, setp, p0_pa)
-    if reason != "non-finite state":
+    if nonfinite_at is None:
         advance(t0 + n * dt)
-    wall = time.perf_counter() - wall0
-
-    m = len(rec_y)
-    t_out = t_rel[:m].copy()
-    u_arr = np.asarray(rec_u, dtype=float)
-    th_arr = np.asarray(rec_th, dtype=float)
-    if not diverged:
-        diverged, reason, div_time = detect_divergence(u_arr, th_arr, dt, u_min, u_max, end_stop)
-    return SimResult(
-        t=t_out,
-        y_ref=np.asarray(refs[:m], dtype=float),
-        y=np.asarray(rec_y, dtype=float),
-        u=u_arr,
-        p_hat=np.asarray(rec_p, dtype=float),
-        e=np.asarray(rec_e, dtype=float),
-        s=np.asarray(rec_s, dtype=float),
-        theta=th_arr,
-        dt=float(dt),
-        latency=float(latency),
-        duration=float(duration),
-        diverged=diverged,
-        divergence_reason=reason,
-        divergence_time=div_time,
-        load_step=load_step,
-        u_min=u_min,
-        u_max=u_max,
-        wall_time=wall,
-    )
+    return rec, nonfinite_at
 
 
 def detect_divergence(

@@ -1,0 +1,228 @@
+"""The pure loop supervisor: bookkeeping, resynchronisation, re-entry, plausibility, stops.
+
+No rclpy: the ControlLoop is driven sample by sample with integer stamps, a Table 1 ARX plant
+and an in-memory reference, exactly as the node and the offline simulation drive it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pam_control.core.registry import build_joint_controller
+from pam_control.core.supervisor import (
+    COMMAND,
+    HOLD,
+    SKIP,
+    STOP,
+    ArrayReference,
+    ControlLoop,
+    SupervisorConfig,
+    is_saturated,
+    loop_status,
+)
+
+T = 5_000_000  # ns
+DEG = 180.0 / math.pi
+
+
+class Plant:
+    """Table 1 ARX model (Eq. 9) as the plant: y [deg], u [kPa]."""
+
+    def __init__(self) -> None:
+        self.y = [0.0, 0.0]
+        self.u_prev = 0.0
+
+    def apply(self, u: float) -> float:
+        y = 1.9345 * self.y[0] - 0.9765 * self.y[1] + 0.0126 * u + 0.0124 * self.u_prev
+        self.y = [y, self.y[0]]
+        self.u_prev = u
+        return y
+
+
+class SineRef:
+    """y*(t) = 10 sin(2 pi 0.5 t) [deg] at any stamp (not only on the grid)."""
+
+    def lookup(self, t_now: int, t_next: int) -> tuple[float, float, int]:
+        f = lambda t: 10.0 * math.sin(math.pi * t * 1e-9)  # noqa: E731
+        return f(t_now), f(t_next), 0
+
+
+def make_loop(mode: str = "smc", ref=None, **cfg) -> ControlLoop:
+    return ControlLoop(build_joint_controller(mode), SupervisorConfig(**cfg), ref or SineRef())
+
+
+def run(loop: ControlLoop, plant: Plant, k0: int, k1: int, offset: int = 0) -> list:
+    ticks = []
+    for k in range(k0, k1):
+        tick = loop.step(k * T + offset, plant.y[0])
+        ticks.append((tick.kind, tick.u))
+        if tick.kind != SKIP:
+            plant.apply(tick.u)
+    return ticks
+
+
+def test_unsupervised_loop_is_the_bare_law_to_the_last_bit() -> None:
+    """Offline (no stops, exact grid) the loop adds nothing to Eq. 16."""
+    ref = [5.0 * math.sin(0.01 * k) for k in range(402)]
+    loop = ControlLoop(build_joint_controller("afsmc"),
+                       SupervisorConfig.unsupervised(0.005, 200e3), ArrayReference(ref, 0, T))
+    bare = build_joint_controller("afsmc")
+    plant_a, plant_b = Plant(), Plant()
+    for k in range(400):
+        u = loop.step(k * T, plant_a.y[0]).u
+        assert u == bare.step(plant_b.y[0], ref[k], ref[k + 1])
+        plant_a.apply(u)
+        plant_b.apply(u)
+
+
+def test_missed_samples_out_of_order_and_resync() -> None:
+    loop = make_loop()
+    plant = Plant()
+    run(loop, plant, 0, 10)
+    assert loop.step(13 * T, plant.y[0]).kind == COMMAND  # gap 4 T = restart_gap: 3 missed
+    assert loop.counters["missed_samples"] == 3
+    assert loop.counters["resyncs"] == 1 and loop.counters["restarts"] == 0
+    assert loop.step(12 * T, 0.0).kind == SKIP  # older than the last
+    assert loop.counters["out_of_order"] == 1
+    loop.step(14 * T + 1_000_000, plant.y[0])  # 1 ms late: off the grid
+    assert loop.counters["resyncs"] == 2
+    loop.step(15 * T + 1_000_000, plant.y[0])  # on the grid again
+    assert loop.counters["resyncs"] == 2
+
+
+def test_reentry_after_a_stall_is_bumpless_and_blends_the_reference() -> None:
+    loop = make_loop(reentry_blend=0.5)
+    plant = Plant()
+    ticks = run(loop, plant, 0, 400)
+    u_before = ticks[-1][1]
+    # 100 ms stall: the valves held u_before; the joint kept its equilibrium there
+    tick = loop.step(420 * T, plant.y[0])
+    assert loop.counters["restarts"] == 1 and tick.kind == COMMAND
+    assert abs(tick.u - u_before) < 5.0  # hand-over from the applied command: no jump
+    assert abs(tick.y_ref - plant.y[0]) < 1e-6  # the reference starts at the joint...
+    plant.apply(tick.u)
+    after = run(loop, plant, 421, 700)
+    du = [abs(b[1] - a[1]) for a, b in zip(after, after[1:], strict=False)]
+    assert max(du) < 10.0  # ... and blends into y* without a kick
+    assert not loop.stopped
+    e = abs(SineRef().lookup(699 * T, 700 * T)[0] - plant.y[0])
+    assert e < 0.5  # tracking resumed
+
+
+def test_following_error_stop_is_checked_before_the_command_and_ramps() -> None:
+    loop = make_loop(tracking_error_limit=5.0 / DEG, max_joint_speed=1e3, stop_rate=50e3)
+    plant = Plant()
+    ticks = run(loop, plant, 0, 100)
+    u_last = ticks[-1][1]
+    tick = loop.step(100 * T, plant.y[0] + 20.0)  # a 20 deg error
+    assert tick.kind == STOP and loop.stopped and tick.fault == "protective_stop"
+    assert "tracking error" in loop.stop_reason
+    step = 50.0 * 0.005  # kPa per sample
+    assert abs(tick.u) == pytest.approx(max(0.0, abs(u_last) - step))
+    us = [loop.step((101 + k) * T, 0.0).u for k in range(2000)]
+    assert all(abs(b) <= abs(a) + 1e-12 for a, b in zip(us, us[1:], strict=False))
+    assert us[-1] == 0.0
+    assert loop.reset_stop() is None and not loop.stopped
+
+
+def test_joint_limit_stop_and_reset_refused_beyond_the_limit() -> None:
+    loop = make_loop(max_joint_speed=1e3)
+    plant = Plant()
+    run(loop, plant, 0, 10)
+    assert loop.step(10 * T, 70.0).kind == STOP  # 70 deg > 1 rad
+    assert "joint_limit" in loop.stop_reason
+    assert loop.step(11 * T, 65.0).kind == STOP
+    assert "beyond joint_limit" in loop.reset_stop()
+    assert loop.stopped
+    loop.step(12 * T, 10.0)
+    assert loop.reset_stop() is None
+
+
+def test_sustained_saturation_stops_the_loop() -> None:
+    loop = make_loop(saturation_stop=0.02, tracking_error_limit=math.inf)
+    kinds = [loop.step(k * T, -50.0).kind for k in range(6)]  # far below a 10 deg sine
+    assert kinds[:3] == [COMMAND] * 3 and kinds[3] == STOP
+    assert "saturated" in loop.stop_reason
+
+
+def test_a_single_spike_is_held_and_not_used() -> None:
+    loop = make_loop(max_joint_speed=15.0)
+    plant = Plant()
+    ticks = run(loop, plant, 0, 200)
+    tick = loop.step(200 * T, plant.y[0] + 15.0)  # 15 deg in 5 ms = 3000 deg/s
+    assert tick.kind == HOLD and tick.u == ticks[-1][1] and tick.fault == "implausible"
+    assert loop.counters["implausible"] == 1 and not loop.stopped
+    assert loop.step(201 * T, plant.y[0]).kind == COMMAND  # the next sample is used
+
+
+def test_repeated_spikes_are_a_sensor_fault() -> None:
+    loop = make_loop(max_joint_speed=15.0, implausible_limit=3)
+    plant = Plant()
+    run(loop, plant, 0, 200)
+    kinds = [loop.step((200 + k) * T, 40.0 * (-1) ** k).kind for k in range(3)]
+    assert kinds == [HOLD, HOLD, STOP]
+    assert "sensor implausible" in loop.stop_reason
+
+
+def test_a_stuck_sensor_under_a_moving_command_stops_the_loop() -> None:
+    loop = make_loop(stuck_time=0.25, stuck_command_change=15e3)
+    plant = Plant()
+    run(loop, plant, 0, 200)
+    frozen = plant.y[0]
+    kinds = [loop.step((200 + k) * T, frozen).kind for k in range(200)]
+    assert STOP in kinds and "sensor stuck" in loop.stop_reason
+    assert kinds.index(STOP) < 100  # well within 0.5 s
+
+
+def test_a_still_sensor_under_a_still_command_is_not_stuck() -> None:
+    class Hold:
+        def lookup(self, t_now: int, t_next: int) -> tuple[float, float, int]:
+            return 0.0, 0.0, 0
+
+    loop = make_loop(ref=Hold(), stuck_time=0.25)
+    assert all(loop.step(k * T, 0.0).kind == COMMAND for k in range(400))
+
+
+def test_nonfinite_and_no_reference_give_no_command() -> None:
+    class Empty:
+        def lookup(self, t_now: int, t_next: int) -> tuple[float, float, int]:
+            return math.nan, math.nan, 3
+
+    loop = make_loop(ref=Empty())
+    tick = loop.step(0, 0.0)
+    assert tick.kind == SKIP and tick.fault == "no_reference"
+    loop = make_loop()
+    assert loop.step(0, math.nan).fault == "nonfinite"
+
+
+def test_valve_hold_reported_by_the_driver_makes_the_loop_reenter_from_it() -> None:
+    loop = make_loop(reentry_blend=0.0)
+    plant = Plant()
+    run(loop, plant, 0, 100)
+    loop.valve_feedback(12.5, tracking=False)  # the driver ramped and applied 12.5 kPa
+    assert loop.last_command == 12.5
+    assert loop.controller.record.u_past[0] == 12.5
+    tick = loop.step(100 * T, plant.y[0])
+    assert abs(tick.u - 12.5) < 5.0
+
+
+def test_saturation_rule_and_status() -> None:
+    assert is_saturated(200.0, -200.0, 200.0) and is_saturated(-201.0, -200.0, 200.0)
+    assert not is_saturated(199.9, -200.0, 200.0)
+    loop = make_loop()
+    since = dict.fromkeys(loop.counters, 0)
+    kw = {"sample_age": 0.0, "sample_timeout": 0.1, "latency_p99_ms": 0.1,
+          "latency_warn_ms": 2.0, "joint": "pam_joint", "joints_seen": ["knee"]}
+    assert loop_status(loop, since, **kw) == ("OK", "waiting for joint_states")
+    assert loop_status(loop, {**since, "wrong_joint": 5}, **kw)[0] == "ERROR"
+    run(loop, Plant(), 0, 3)
+    assert loop_status(loop, since, **{**kw, "sample_age": 0.5})[0] == "ERROR"
+
+
+def test_inconsistent_gaps_are_refused_with_a_reason() -> None:
+    with pytest.raises(ValueError, match="max_sample_gap"):
+        SupervisorConfig(max_sample_gap=0.004)
+    with pytest.raises(ValueError, match="restart_gap"):
+        SupervisorConfig(restart_gap=0.006)

@@ -144,10 +144,15 @@ def test_calibration_is_the_angle_sensors() -> None:
     assert cal.rad_per_count == pytest.approx(math.radians(270.0) / 4096)
     assert cal.to_deg(2048 + 4096 / 270.0) == pytest.approx(1.0)
     assert adc_calibration(None) == AdcCalibration()
-    params = load_preset("paper").replace(adc_direction=-1, adc_offset_counts=1000)
+    # the calibration matching a rig inverts that rig's potentiometer (to a quantum)
+    params = load_preset("paper").replace(adc_direction=-1, adc_offset_counts=1000,
+                                          adc_noise_counts=0.0)
     cal = adc_calibration(params)
-    for counts in (0, 1000, 2500, 4095):
-        assert cal.to_deg(counts) == pytest.approx(counts_to_degrees(counts, params), abs=1e-12)
+    rig = RigModel(params, seed=0)
+    for theta in (-0.5, 0.0, 0.3):
+        rig.reset(theta=theta)
+        assert cal.to_rad(rig.sample_adc()) == pytest.approx(theta, abs=cal.rad_per_count)
+        assert counts_to_degrees(rig.sample_adc(), params) == cal.to_deg(rig.sample_adc())
 
 
 def test_recorded_signals_are_consistent() -> None:

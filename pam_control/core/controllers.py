@@ -330,21 +330,7 @@ class SlidingModeController:
         for j in range(len(u_past)):
             acc -= b[j + 1] * u_past[j]
         if self._adaptive:
-            w = self._weights(s)
-            k = self._phi * s
-            if self._freeze and (
-                (s > 0.0 and self._u_unsat > self._u) or (s < 0.0 and self._u_unsat < self._u)
-            ):
-                d_new = self._d  # would push the clipped command further out (anti-windup)
-            elif not self._lagged:
-                d_new = [di - k * wi for di, wi in zip(self._d, w, strict=False)]
-            elif self._w_prev_update is not None:
-                d_new = [di - k * wi for di, wi in zip(self._d, self._w_prev_update, strict=False)]
-            else:
-                d_new = self._d
-            p_hat = 0.0
-            for di, wi in zip(d_new, w, strict=False):
-                p_hat += di * wi
+            w, d_new, p_hat = self._adapt(s)
             acc -= p_hat
         else:
             w = None
@@ -384,6 +370,30 @@ class SlidingModeController:
         self._u_unsat = u_raw
         self._u = u
         return u
+
+    def _adapt(self, s: float) -> tuple[list[float], list[float], float]:
+        r"""Eq. 21 and Eq. 20 for the sliding variable ``s``, without committing.
+
+        Returns :math:`W(s_k)`, :math:`D_k = D_{k-1} - \varphi s_k W` (W of this sample, or
+        of the previous one with ``update_weights="previous"``; unchanged under the
+        anti-windup freeze) and :math:`\hat p_k = D_k^T W(s_k)` [deg].
+        """
+        w = self._weights(s)
+        k = self._phi * s
+        if self._freeze and (
+            (s > 0.0 and self._u_unsat > self._u) or (s < 0.0 and self._u_unsat < self._u)
+        ):
+            d_new = self._d  # would push the clipped command further out (anti-windup)
+        elif not self._lagged:
+            d_new = [di - k * wi for di, wi in zip(self._d, w, strict=False)]
+        elif self._w_prev_update is not None:
+            d_new = [di - k * wi for di, wi in zip(self._d, self._w_prev_update, strict=False)]
+        else:
+            d_new = self._d
+        p_hat = 0.0
+        for di, wi in zip(d_new, w, strict=False):
+            p_hat += di * wi
+        return w, d_new, p_hat
 
     # ------------------------------------------------------------ read-only
     @property

@@ -5,11 +5,10 @@ Examples
 ``experiments`` (all scenarios, preset ``paper``, offline, tables on stdout);
 ``experiments --preset paper,realistic --json results.json --out plots/``;
 ``experiments --scenarios table4,fig9 --quick``;
-``experiments --mode graph --scenarios mixed-0.5`` (real time through the ROS graph; needs
-``pam_control.experiments.graph``).
+``experiments --mode graph --scenarios mixed-0.5`` (real time through the ROS graph).
 
 Exit status: 0 on success (a diverged run is a result, shown in the tables, not an error),
-2 on bad arguments or when graph mode is not available.
+2 on bad arguments.
 """
 
 from __future__ import annotations
@@ -42,7 +41,8 @@ QUICK_DURATION_S = 25.0
 """Run length with ``--quick`` [s] (leaves 5 s of settled data at 0.1 Hz, 20 s otherwise)."""
 
 GRAPH_MODULE = "pam_control.experiments.graph"
-"""Module providing graph mode: ``run_spec(spec: RunSpec) -> SimResult`` in real time."""
+"""Module of graph mode, ``run_spec(spec: RunSpec) -> SimResult`` in real time (imported
+lazily, so that offline mode never imports rclpy)."""
 
 
 def _csv_list(text: str) -> list[str]:
@@ -89,14 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_graph(
     specs: Sequence[RunSpec], progress: Callable[[offline.RunOutcome], None] | None = None
-) -> list[offline.RunOutcome] | None:
-    """Run ``specs`` through the ROS graph, or return ``None`` if graph mode is unavailable.
+) -> list[offline.RunOutcome]:
+    """Run ``specs`` through the ROS graph in real time.
 
-    The hook imports :data:`GRAPH_MODULE` lazily (so offline mode never imports rclpy); that
-    module must provide ``run_spec(spec: RunSpec) -> SimResult``, recording the same signals
-    as :func:`pam_control.sim.closed_loop.simulate` from the real graph in real time. The
-    recorded runs are evaluated by :func:`pam_control.experiments.offline.evaluate`, so graph
-    and offline metrics are computed identically.
+    :data:`GRAPH_MODULE` records the same signals as
+    :func:`pam_control.sim.closed_loop.simulate` from the real graph; the recorded runs are
+    evaluated by :func:`pam_control.experiments.offline.evaluate`, so graph and offline
+    metrics are computed identically.
 
     Parameters
     ----------
@@ -107,15 +106,10 @@ def run_graph(
 
     Returns
     -------
-    list of RunOutcome or None
-        One outcome per spec, or ``None`` when the graph module does not exist.
+    list of RunOutcome
+        One outcome per spec.
     """
-    try:
-        graph = importlib.import_module(GRAPH_MODULE)
-    except ModuleNotFoundError as exc:
-        if exc.name == GRAPH_MODULE:
-            return None
-        raise
+    graph = importlib.import_module(GRAPH_MODULE)
     outcomes = []
     for spec in specs:
         t0 = time.perf_counter()
@@ -139,21 +133,9 @@ def _progress(stream: Any) -> Callable[[offline.RunOutcome], None]:
     return show
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``experiments`` console script.
-
-    Parameters
-    ----------
-    argv : sequence of str, optional
-        Arguments (default ``sys.argv[1:]``).
-
-    Returns
-    -------
-    int
-        Exit status (0 ok, 2 bad arguments or graph mode unavailable).
-    """
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _runs(parser: argparse.ArgumentParser, args: argparse.Namespace
+          ) -> tuple[list[RunSpec], dict[str, Any]]:
+    """Return the runs the arguments ask for and the settings recorded with the results."""
     presets = [p for raw in (args.preset or ["paper"]) for p in _csv_list(raw)]
     for p in presets:
         if p not in PRESETS:
@@ -162,64 +144,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         QUICK_DURATION_S if args.quick else DURATION_S)
     try:
         scenarios = select_scenarios(args.scenarios)
-        specs = make_runs(
-            scenarios,
-            presets=presets,
-            controllers=_csv_list(args.controllers),
-            amplitude=args.amplitude,
-            duration=duration,
-            dt=args.dt,
-            latency=args.latency,
-            seed=args.seed,
-        )
+        specs = make_runs(scenarios, presets=presets, controllers=_csv_list(args.controllers),
+                          amplitude=args.amplitude, duration=duration, dt=args.dt,
+                          latency=args.latency, seed=args.seed)
     except ValueError as exc:
         parser.error(str(exc))
-    log = sys.stderr
     settings = {
-        "presets": presets,
-        "scenarios": [s.name for s in scenarios],
-        "controllers": _csv_list(args.controllers),
-        "seed": args.seed,
-        "duration_s": duration,
-        "dt_s": args.dt,
-        "latency_s": args.latency,
-        "amplitude_deg": args.amplitude,
-        "quick": bool(args.quick),
-        "layout": args.layout if args.mode == "graph" else None,
+        "presets": presets, "scenarios": [s.name for s in scenarios],
+        "controllers": _csv_list(args.controllers), "seed": args.seed, "duration_s": duration,
+        "dt_s": args.dt, "latency_s": args.latency, "amplitude_deg": args.amplitude,
+        "quick": bool(args.quick), "layout": args.layout if args.mode == "graph" else None,
     }
+    return specs, settings
 
-    graph_outcomes = None
-    if args.mode == "graph":
-        try:
-            importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
-            from pam_control.launcher.graph import install_stop_handlers
 
-            install_stop_handlers()
-        except ModuleNotFoundError as exc:
-            if exc.name != GRAPH_MODULE:
-                raise
-            print("graph mode: not available yet", file=sys.stderr)
-            return 2
-    print(f"experiments: {len(specs)} offline runs ({', '.join(presets)}, {duration:g} s each, "
-          f"seed {args.seed})", file=log, flush=True)
-    t0 = time.perf_counter()
-    outcomes = offline.run_all(
-        specs, jobs=args.jobs, keep_signals=args.out is not None, progress=_progress(log)
-    )
-    wall = time.perf_counter() - t0
-    if args.mode == "graph":
-        print(f"experiments: {len(specs)} runs through the ROS graph (real time)", file=log)
-        graph_outcomes = run_graph(specs, progress=_progress(log))
-        if graph_outcomes is None:
-            print("graph mode: not available yet", file=sys.stderr)
-            return 2
-
-    text = report.format_report(outcomes, wall_time=wall)
-    if graph_outcomes is not None:
-        text += "\nGraph mode (real time) against offline:\n\n"
-        text += report.format_graph_ratios(graph_outcomes, outcomes) + "\n"
-    if args.json != "-":
-        print(text)
+def _write(args: argparse.Namespace, text: str, outcomes: list[offline.RunOutcome],
+           graph_outcomes: list[offline.RunOutcome] | None, settings: dict[str, Any],
+           wall: float) -> None:
+    """Figures, CSV and tables under ``--out``; the JSON results to ``--json``."""
+    log = sys.stderr
     if args.out:
         paths = report.write_figures(outcomes, args.out)
         paths += report.write_csv(outcomes, args.out)
@@ -231,9 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             fh.write(text)
         print(f"experiments: wrote {len(paths) + 1} files to {args.out}", file=log)
     if args.json:
-        doc = report.results_json(
-            outcomes, mode=args.mode, settings=settings, wall_time=wall, graph=graph_outcomes
-        )
+        doc = report.results_json(outcomes, mode=args.mode, settings=settings, wall_time=wall,
+                                  graph=graph_outcomes)
         payload = json.dumps(doc, indent=2, allow_nan=False)
         if args.json == "-":
             print(payload)
@@ -241,6 +183,47 @@ def main(argv: Sequence[str] | None = None) -> int:
             with open(args.json, "w", encoding="utf-8") as fh:
                 fh.write(payload + "\n")
             print(f"experiments: wrote {args.json}", file=log)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``experiments`` console script.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status (0 ok, 2 bad arguments).
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    specs, settings = _runs(parser, args)
+    log = sys.stderr
+    if args.mode == "graph":
+        from pam_control.launcher.graph import install_stop_handlers
+
+        importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
+        install_stop_handlers()
+    print(f"experiments: {len(specs)} offline runs ({', '.join(settings['presets'])}, "
+          f"{settings['duration_s']:g} s each, seed {args.seed})", file=log, flush=True)
+    t0 = time.perf_counter()
+    outcomes = offline.run_all(
+        specs, jobs=args.jobs, keep_signals=args.out is not None, progress=_progress(log))
+    wall = time.perf_counter() - t0
+    graph_outcomes = None
+    if args.mode == "graph":
+        print(f"experiments: {len(specs)} runs through the ROS graph (real time)", file=log)
+        graph_outcomes = run_graph(specs, progress=_progress(log))
+    text = report.format_report(outcomes, wall_time=wall)
+    if graph_outcomes is not None:
+        text += "\nGraph mode (real time) against offline:\n\n"
+        text += report.format_graph_ratios(graph_outcomes, outcomes) + "\n"
+    if args.json != "-":
+        print(text)
+    _write(args, text, outcomes, graph_outcomes, settings, wall)
     return 0
 
 

@@ -615,9 +615,8 @@ def write_figures(outcomes: Sequence[RunOutcome], out_dir: str) -> list[str]:
 
     os.makedirs(out_dir, exist_ok=True)
     idx = _index(o for o in outcomes if o.result is not None)
-    presets = sorted({o.spec.preset for o in outcomes})
     paths: list[str] = []
-    for preset in presets:
+    for preset in sorted({o.spec.preset for o in outcomes}):
         for fig_id, table, load, title in _FIGURES:
             scen = []
             for o in outcomes:
@@ -625,69 +624,80 @@ def write_figures(outcomes: Sequence[RunOutcome], out_dir: str) -> list[str]:
                 if (o.spec.preset == preset and sc.table == table and sc.load == load
                         and o.result is not None and sc not in scen):
                     scen.append(sc)
-            if not scen:
-                continue
-            fig, axes = plt.subplots(len(scen), 2, figsize=(12, 2.8 * len(scen)), squeeze=False)
-            for row, sc in enumerate(scen):
-                ax_t, ax_e = axes[row]
-                ref_drawn = False
-                notes = []
-                for ctrl in ("afsmc", "smc"):
-                    o = idx.get((preset, sc.name, ctrl))
-                    if o is None or o.result is None:
-                        continue
-                    r = o.result
-                    if not ref_drawn:
-                        ax_t.plot(r.t, r.y_ref, color=_COLORS["ref"], lw=0.8, label="reference")
-                        ref_drawn = True
-                    label = ctrl.upper() + (" (DIVERGED)" if r.diverged else "")
-                    ax_t.plot(r.t, r.y, color=_COLORS[ctrl], lw=0.6, label=label)
-                    ax_e.plot(r.t, r.e, color=_COLORS[ctrl], lw=0.5, label=label)
-                    notes.append(f"{ctrl.upper()} RMSE {_fmt(o.metrics.get('rmse'), 2)}")
-                ax_e.axvline(sc.t_settle, color="0.6", ls="--", lw=0.8)
-                ax_t.set_ylabel("angle [deg]")
-                ax_e.set_ylabel("error [deg]")
-                ax_t.set_title(f"{sc.frequency:g} Hz", fontsize=9)
-                ax_e.set_title(", ".join(notes) + " (after the dashed line)", fontsize=9)
-                ax_t.legend(fontsize=7, loc="upper right")
-                ax_e.legend(fontsize=7, loc="upper right")
-            for ax in axes[-1]:
-                ax.set_xlabel("time [s]")
-            fig.suptitle(f"{title} - simulation, preset '{preset}' (style of the paper's "
-                         f"Fig. {fig_id[3:]})")
-            fig.tight_layout()
-            path = os.path.join(out_dir, f"{preset}_{fig_id}.png")
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            paths.append(path)
+            if scen:
+                fig = _tracking_figure(plt, idx, preset, scen, fig_id, title)
+                paths.append(_save(plt, fig, os.path.join(out_dir, f"{preset}_{fig_id}.png")))
         steps = [o for o in outcomes
                  if o.spec.preset == preset and o.load_step is not None and o.result is not None]
         if steps:
-            fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
-            r0 = steps[0].result
-            assert r0 is not None
-            axes[0].plot(r0.t, r0.y_ref, color=_COLORS["ref"], lw=0.8, label="reference")
-            for o in steps:
-                r = o.result
-                assert r is not None
-                c = _COLORS.get(o.spec.controller, "tab:green")
-                label = o.spec.controller.upper() + (" (DIVERGED)" if r.diverged else "")
-                axes[0].plot(r.t, r.y, color=c, lw=0.6, label=label)
-                axes[1].plot(r.t, r.e, color=c, lw=0.5, label=label)
-                axes[2].plot(r.t, r.p_hat, color=c, lw=0.6, label=label)
-                axes[3].plot(r.t, r.u, color=c, lw=0.3, label=label)
-            t_step = (steps[0].load_step or {}).get("time", 0.0)
-            labels = ("angle [deg]", "error [deg]", "p-hat [deg]", "dP [kPa]")
-            for ax, lab in zip(axes, labels, strict=True):
-                ax.axvline(t_step, color="0.4", ls="--", lw=0.8)
-                ax.set_ylabel(lab)
-                ax.legend(fontsize=7, loc="upper right")
-            axes[-1].set_xlabel("time [s]")
-            fig.suptitle(f"Sudden load at {t_step:g} s - simulation, preset '{preset}' "
-                         "(style of the paper's Fig. 9)")
-            fig.tight_layout()
-            path = os.path.join(out_dir, f"{preset}_fig9.png")
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            paths.append(path)
+            fig = _load_step_figure(plt, steps, preset)
+            paths.append(_save(plt, fig, os.path.join(out_dir, f"{preset}_fig9.png")))
     return paths
+
+
+def _save(plt: Any, fig: Any, path: str) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _tracking_figure(plt: Any, idx: dict[tuple[str, str, str], RunOutcome], preset: str,
+                     scen: list[Any], fig_id: str, title: str) -> Any:
+    """Figs. 5-8: per frequency, tracking (left) and the tracking errors (right)."""
+    fig, axes = plt.subplots(len(scen), 2, figsize=(12, 2.8 * len(scen)), squeeze=False)
+    for row, sc in enumerate(scen):
+        ax_t, ax_e = axes[row]
+        ref_drawn = False
+        notes = []
+        for ctrl in ("afsmc", "smc"):
+            o = idx.get((preset, sc.name, ctrl))
+            if o is None or o.result is None:
+                continue
+            r = o.result
+            if not ref_drawn:
+                ax_t.plot(r.t, r.y_ref, color=_COLORS["ref"], lw=0.8, label="reference")
+                ref_drawn = True
+            label = ctrl.upper() + (" (DIVERGED)" if r.diverged else "")
+            ax_t.plot(r.t, r.y, color=_COLORS[ctrl], lw=0.6, label=label)
+            ax_e.plot(r.t, r.e, color=_COLORS[ctrl], lw=0.5, label=label)
+            notes.append(f"{ctrl.upper()} RMSE {_fmt(o.metrics.get('rmse'), 2)}")
+        ax_e.axvline(sc.t_settle, color="0.6", ls="--", lw=0.8)
+        ax_t.set_ylabel("angle [deg]")
+        ax_e.set_ylabel("error [deg]")
+        ax_t.set_title(f"{sc.frequency:g} Hz", fontsize=9)
+        ax_e.set_title(", ".join(notes) + " (after the dashed line)", fontsize=9)
+        ax_t.legend(fontsize=7, loc="upper right")
+        ax_e.legend(fontsize=7, loc="upper right")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(f"{title} - simulation, preset '{preset}' (style of the paper's "
+                 f"Fig. {fig_id[3:]})")
+    return fig
+
+
+def _load_step_figure(plt: Any, steps: list[RunOutcome], preset: str) -> Any:
+    """Fig. 9: tracking, error, disturbance estimate p̂ and ΔP around the load step."""
+    fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
+    r0 = steps[0].result
+    assert r0 is not None
+    axes[0].plot(r0.t, r0.y_ref, color=_COLORS["ref"], lw=0.8, label="reference")
+    for o in steps:
+        r = o.result
+        assert r is not None
+        c = _COLORS.get(o.spec.controller, "tab:green")
+        label = o.spec.controller.upper() + (" (DIVERGED)" if r.diverged else "")
+        axes[0].plot(r.t, r.y, color=c, lw=0.6, label=label)
+        axes[1].plot(r.t, r.e, color=c, lw=0.5, label=label)
+        axes[2].plot(r.t, r.p_hat, color=c, lw=0.6, label=label)
+        axes[3].plot(r.t, r.u, color=c, lw=0.3, label=label)
+    t_step = (steps[0].load_step or {}).get("time", 0.0)
+    labels = ("angle [deg]", "error [deg]", "p-hat [deg]", "dP [kPa]")
+    for ax, lab in zip(axes, labels, strict=True):
+        ax.axvline(t_step, color="0.4", ls="--", lw=0.8)
+        ax.set_ylabel(lab)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(f"Sudden load at {t_step:g} s - simulation, preset '{preset}' "
+                 "(style of the paper's Fig. 9)")
+    return fig

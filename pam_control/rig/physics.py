@@ -677,9 +677,13 @@ class RigModel:
 
 
 def counts_to_degrees(counts: float, params: RigParams) -> float:
-    """Angle sensor calibration in degrees: ``direction * (counts - offset) * deg_per_count``."""
-    return (params.adc_direction * (counts - params.adc_offset_counts)
-            * params.rad_per_count * DEG_PER_RAD)
+    """Return the angle [deg] the matching sensor calibration gives for ``counts``.
+
+    The calibration itself has one home, :class:`pam_control.core.joint.AdcCalibration`.
+    """
+    from pam_control.core.joint import adc_calibration
+
+    return adc_calibration(params).to_deg(counts)
 
 
 __all__ = [

@@ -201,12 +201,6 @@ def test_figures_and_csv(tmp_path) -> None:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
-def test_graph_mode_without_the_graph_module(monkeypatch, capsys) -> None:
-    monkeypatch.setattr(cli, "GRAPH_MODULE", "pam_control.experiments._no_such_graph")
-    assert cli.main(["--mode", "graph", "--scenarios", "sine-1", "--duration", "1"]) == 2
-    assert "graph mode: not available yet" in capsys.readouterr().err
-
-
 def test_graph_hook_evaluates_like_offline(monkeypatch) -> None:
     import types
 

@@ -8,7 +8,6 @@ of ΔP, sample->valve latency p50/p99, missed samples), a CSV log and a PNG plot
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import sys
 from collections.abc import Sequence
@@ -16,15 +15,10 @@ from typing import Any
 
 import yaml
 
-from pam_control.launcher.config import DEFAULT_OUT, NODE_CLASSES, RunConfig
+from pam_control.launcher.config import DEFAULT_OUT, NODE_CLASSES, RunConfig, declared_params
 from pam_control.launcher.figures import format_summary
 from pam_control.launcher.graph import install_stop_handlers, run
-
-
-def _declared(node: str) -> set[str]:
-    """Return the parameter names node ``node`` declares (its ``PARAMS`` table)."""
-    module = importlib.import_module(NODE_CLASSES[node][0])
-    return {spec.name for spec in module.PARAMS}
+from pam_control.nodes.runtime import is_startup_error
 
 
 def parse_args(argv: Sequence[str] | None) -> RunConfig:
@@ -64,7 +58,7 @@ def parse_args(argv: Sequence[str] | None) -> RunConfig:
         if not sep or not dot or node not in NODE_CLASSES:
             p.error(f"--set {item!r}: expected NODE.PARAM=VALUE with NODE in "
                     f"{sorted(NODE_CLASSES)}")
-        if param not in _declared(node):
+        if param not in declared_params(node):
             p.error(f"--set {item!r}: {node} has no parameter {param!r} (see "
                     f"ros2 run pam_control {node} --help)")
         set_params.setdefault(node, {})[param] = yaml.safe_load(value)
@@ -81,13 +75,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = parse_args(argv)
     install_stop_handlers()
     try:
+        cfg.check_params_files()
         summary = run(cfg)
     except KeyboardInterrupt:
         print("bringup: interrupted; the valves were set to their safe state", file=sys.stderr)
         return 130
-    except (RuntimeError, ValueError) as exc:
+    except Exception as exc:  # noqa: BLE001 - configuration faults end with a reason
+        if not (isinstance(exc, RuntimeError) or is_startup_error(exc)):
+            raise
         print(f"bringup: {exc}", file=sys.stderr)
-        return 1
+        return 1 if isinstance(exc, RuntimeError) else 2
     print(format_summary(summary))
     return 0
 

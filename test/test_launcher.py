@@ -53,3 +53,30 @@ def test_set_refuses_a_parameter_the_node_does_not_declare(capsys: Any) -> None:
     assert "has no parameter 'afsmc.phy'" in capsys.readouterr().err
     cfg = parse_args(["--set", "afsmc_controller.afsmc.phi=0.02"])
     assert cfg.set_params == {"afsmc_controller": {"afsmc.phi": 0.02}}
+
+
+def test_misspelled_yaml_keys_are_refused_with_the_file_and_section(tmp_path: Path) -> None:
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("/**:\n  ros__parameters:\n    afsmc:\n      phy: 0.5\n"
+                    "valve_driver:\n  ros__parameters:\n    tracking_error_limit: 0.3\n")
+    cfg = RunConfig(params_files=[str(typo)])
+    with pytest.raises(ValueError) as info:
+        cfg.check_params_files()
+    text = str(info.value)
+    assert "/**: afsmc.phy" in text
+    assert "valve_driver: tracking_error_limit" in text  # the controller's, not the driver's
+    RunConfig().check_params_files()  # the package's own files are clean
+
+
+def test_a_refused_yaml_value_ends_bringup_with_a_reason_not_a_traceback(
+        tmp_path: Path, capfd: Any, monkeypatch: Any) -> None:
+    from pam_control import bringup
+
+    monkeypatch.setattr(bringup, "install_stop_handlers", lambda: None)  # keep pytest's
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    afsmc:\n      alpha: 1.5\n")
+    assert bringup.main(["--duration", "1", "--params-file", str(bad), "--out", "",
+                         "--quiet", "--namespace", "/bad_yaml"]) == 2
+    err = capfd.readouterr().err
+    assert "0 < alpha < 1" in err and "Traceback" not in err

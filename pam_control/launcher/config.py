@@ -91,6 +91,30 @@ class RunConfig:
                  *map(Path, self.params_files)]
         return [str(f) for f in files if f.is_file()]
 
+    def check_params_files(self) -> None:
+        """Refuse parameter names in the files that no node of the graph declares.
+
+        A ``/**`` section may name any node's parameter (the joint description does); a
+        section of one node (``afsmc_controller:``, ``/pam/afsmc_controller:``) only that
+        node's. rcl would ignore the others silently: a misspelled key would change nothing.
+
+        Raises
+        ------
+        ValueError
+            Naming each unknown key, its section and file.
+        """
+        declared = {name: declared_params(name) for name in NODE_CLASSES}
+        anywhere = set().union(*declared.values())
+        problems = []
+        for path in {f for name in NODE_CLASSES for f in self.params_files_of(name)}:
+            for section, keys in _sections(path):
+                node = section.rstrip("/").rsplit("/", 1)[-1]
+                known = anywhere if node == "**" else declared.get(node, set())
+                problems += [f"{path}: {section}: {k}" for k in sorted(keys) if k not in known]
+        if problems:
+            raise ValueError("unknown parameter(s), misspelled or for no node of the graph: "
+                             + "; ".join(problems))
+
     def ros_args(self, name: str) -> list[str]:
         """``--ros-args`` of node ``name``: namespace, name, parameter files, overrides."""
         args = ["--ros-args", "-r", f"__ns:={self.namespace}", "-r", f"__node:={name}"]
@@ -99,3 +123,45 @@ class RunConfig:
         for key, value in self.node_overrides(name).items():
             args += ["-p", f"{key}:={json.dumps(value)}"]  # JSON is YAML, strings stay strings
         return args
+
+
+def declared_params(node: str) -> set[str]:
+    """Return the parameter names node ``node`` declares (its module's ``PARAMS`` table)."""
+    import importlib
+
+    return {spec.name for spec in importlib.import_module(NODE_CLASSES[node][0]).PARAMS}
+
+
+def _sections(path: str) -> list[tuple[str, set[str]]]:
+    """Return the ``(section, flattened parameter names)`` of a ROS parameter file.
+
+    Raises
+    ------
+    ValueError
+        If the file is not valid YAML or not a ROS parameter file.
+    """
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a mapping of node names to ros__parameters")
+    out = []
+    for section, body in doc.items():
+        params = body.get("ros__parameters") if isinstance(body, dict) else None
+        if not isinstance(params, dict):
+            raise ValueError(f"{path}: section {section!r} has no ros__parameters mapping")
+        out.append((str(section), set(_flat(params))))
+    return out
+
+
+def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat

@@ -109,7 +109,7 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - start-up errors end with a reason, not a trace
-        if not _is_startup_error(exc):
+        if not is_startup_error(exc):
             raise
         print(f"{prog}: {exc}", file=sys.stderr)
         code = 2
@@ -144,7 +144,7 @@ def die_with_parent(parent_pid: str | None) -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _is_startup_error(exc: BaseException) -> bool:
+def is_startup_error(exc: BaseException) -> bool:
     """Whether ``exc`` is a configuration fault (refused parameter, CAN bus not available)."""
     if isinstance(exc, (ValueError, ParameterException)):
         return True

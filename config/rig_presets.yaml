@@ -90,3 +90,28 @@ presets:
       `realistic` plus the 5 kg load of `paper_load`.
     params:
       load_mass: 5.0
+
+  slow:
+    base: paper
+    description: >-
+      A third rig that no controller default was chosen on (issue 9): slower proportional
+      regulators (70 ms first-order lag, 15 ms dead time), muscles with 30 % more force gain
+      than Table 1's (c1 = 1320 deg/(s^2 kPa) instead of 1015.5, same stiffness c3, so the DC
+      gain is 0.774 deg/kPa), more braid friction than `realistic` (H1 = 6e-5 N/Pa), 3 kPa
+      setpoint backlash, 1 kPa pressure sensor noise and 0.07 deg of angle noise. For proving
+      that identification and the rig-matched law are not tuned to `paper` and `realistic`.
+    params:
+      f1: 2.9675e-3                 # [N/Pa]: (F1 - K1 x0) 30 % above `paper` (c1 x 1.30)
+      valve_tau: 0.070
+      valve_dead_time: 0.015
+      valve_backlash: 3000.0
+      pressure_sensor_noise: 1000.0
+      muscle_hysteresis: 6.0e-5
+      adc_noise_counts: 1.06
+
+  slow_load:
+    base: slow
+    description: >-
+      `slow` plus the 5 kg load of `paper_load`.
+    params:
+      load_mass: 5.0

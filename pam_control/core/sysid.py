@@ -105,6 +105,8 @@ class ArxFit:
     residual_std: float
     n_samples: int
     nk: int = 1
+    covariance: tuple[tuple[float, ...], ...] = ()
+    """Covariance of :math:`(a_1..a_{n_a}, b_1..b_{n_b})` (empty if not computed)."""
 
     @property
     def dc_gain(self) -> float:
@@ -119,6 +121,7 @@ def fit_arx(
     nb: int = 2,
     nk: int = 1,
     method: str = "ls",
+    hac_lags: int = 0,
 ) -> ArxFit:
     r"""Least-squares ARX(na, nb) fit of Eq. 9 from input/output samples.
 
@@ -141,6 +144,10 @@ def fit_arx(
         Input delay in samples (>= 0).
     method : {"ls", "iv"}
         Ordinary least squares or instrumental variables.
+    hac_lags : int
+        0: covariance for a white equation error. L > 0: Newey-West (Bartlett-weighted, L
+        lags) covariance, honest when the equation error is coloured, as it is for
+        measurement noise on a lightly damped output (:math:`A(q)e_k`).
 
     Returns
     -------
@@ -184,7 +191,16 @@ def fit_arx(
     resid = target - phi @ theta
     sigma2 = float(resid @ resid) / (rows - n_par)
     zp_inv = np.linalg.inv(zeta.T @ phi)
-    cov = sigma2 * zp_inv @ (zeta.T @ zeta) @ zp_inv.T
+    if hac_lags > 0:
+        g = zeta * resid[:, None]
+        middle = g.T @ g
+        for lag in range(1, min(int(hac_lags), rows - 1) + 1):
+            w = 1.0 - lag / (hac_lags + 1.0)
+            cross = g[lag:].T @ g[:-lag]
+            middle += w * (cross + cross.T)
+        cov = zp_inv @ middle @ zp_inv.T * rows / (rows - n_par)
+    else:
+        cov = sigma2 * zp_inv @ (zeta.T @ zeta) @ zp_inv.T
     stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     return ArxFit(
         a=tuple(float(v) for v in theta[:na]),
@@ -194,23 +210,246 @@ def fit_arx(
         residual_std=math.sqrt(sigma2),
         n_samples=rows,
         nk=nk,
+        covariance=tuple(tuple(float(v) for v in row) for row in cov),
     )
 
 
 def _simulate_arx(a: np.ndarray, b: np.ndarray, u: np.ndarray, nk: int) -> np.ndarray:
     """Noise-free output of the ARX model driven by ``u`` from zero initial conditions."""
-    y = np.zeros(u.size)
-    na, nb = a.size, b.size
-    for k in range(u.size):
-        acc = 0.0
-        for i in range(1, min(na, k) + 1):
-            acc -= a[i - 1] * y[k - i]
-        for j in range(1, nb + 1):
-            idx = k - j - nk + 1
-            if idx >= 0:
-                acc += b[j - 1] * u[idx]
-        y[k] = acc
+    return simulate_arx(a, b, u, nk)
+
+
+def _impulse_response_all_pole(den: np.ndarray, n: int) -> np.ndarray:
+    r"""First ``n`` samples of the impulse response of :math:`1/A(q)`, ``den = [1, a_1..a_m]``.
+
+    Partial fractions, :math:`h_k = \sum_i r_i p_i^k`, :math:`r_i = p_i^{m-1} /
+    \prod_{j \ne i}(p_i - p_j)`, evaluated for all k at once; a plain recursion when two
+    poles nearly coincide (the residues would lose their precision). Overflows to ``inf`` for
+    an unstable model.
+    """
+    m = den.size - 1
+    if m == 0:
+        h = np.zeros(n)
+        h[0] = 1.0 / den[0]
+        return h
+    poles = np.roots(den)
+    gaps = [abs(poles[i] - poles[j]) for i in range(m) for j in range(i + 1, m)]
+    if not gaps or min(gaps) > 1e-4:
+        k = np.arange(n)
+        h = np.zeros(n, dtype=complex)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for i, p in enumerate(poles):
+                r = p ** (m - 1)
+                for j, q in enumerate(poles):
+                    if j != i:
+                        r /= p - q
+                h += r * np.exp(k * np.log(p)) if p != 0 else r * (k == 0)
+        return h.real / den[0]
+    h = np.zeros(n)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(n):
+            acc = 1.0 if k == 0 else 0.0
+            for i in range(1, min(m, k) + 1):
+                acc -= den[i] * h[k - i]
+            h[k] = acc
+    return h / den[0]
+
+
+def lfilter(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.ndarray,
+            x: Sequence[float] | np.ndarray) -> np.ndarray:
+    r"""Filter ``x`` by :math:`B(q)/A(q)` from rest: ``num``/``den`` in powers of :math:`q^{-1}`.
+
+    .. math:: A(q) y_k = B(q) x_k, \qquad A = \sum_i \mathrm{den}_i q^{-i},\;
+              B = \sum_j \mathrm{num}_j q^{-j}
+
+    The output is the convolution of :math:`B x` with the impulse response of :math:`1/A`
+    (FFT, O(N log N)), so thousands of candidate models can be simulated quickly without
+    scipy. An unstable :math:`A` gives non-finite values instead of raising.
+
+    Parameters
+    ----------
+    num, den : array-like
+        Numerator and denominator coefficients, ``den[0] != 0``.
+    x : array-like
+        Input samples.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``y`` with ``y.size == x.size``.
+    """
+    xv = np.asarray(x, dtype=float)
+    bv = np.asarray(num, dtype=float)
+    av = np.asarray(den, dtype=float)
+    if av.ndim != 1 or av.size < 1 or av[0] == 0.0:
+        raise ValueError(f"den must be a non-empty 1-D sequence with den[0] != 0, got {den!r}")
+    n = xv.size
+    if n == 0:
+        return np.zeros(0)
+    v = np.convolve(xv, bv)[:n] if bv.size else np.zeros(n)
+    if av.size == 1:
+        return v / av[0]
+    h = _impulse_response_all_pole(av, n)
+    if not np.all(np.isfinite(h)):
+        return np.full(n, np.nan)
+    size = 1 << int(math.ceil(math.log2(2 * n)))
+    y = np.fft.irfft(np.fft.rfft(v, size) * np.fft.rfft(h, size), size)[:n]
     return y
+
+
+def simulate_arx(
+    a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray,
+    u: Sequence[float] | np.ndarray, nk: int = 1,
+) -> np.ndarray:
+    r"""Noise-free (simulation) output of the ARX model of :func:`fit_arx` from rest.
+
+    .. math:: y_k = -\sum_{i=1}^{n_a} a_i y_{k-i} + \sum_{j=1}^{n_b} b_j u_{k-j-n_k+1}
+
+    Parameters
+    ----------
+    a, b : array-like
+        Model coefficients (units of ``y`` per unit of ``u`` for ``b``).
+    u : array-like
+        Input samples (``u[k]`` applied after ``y[k]`` was measured).
+    nk : int
+        Input delay [samples], >= 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        Simulated output, NaN everywhere if the model is unstable enough to overflow.
+    """
+    if nk < 0:
+        raise ValueError(f"nk must be >= 0, got {nk!r}")
+    bv = np.asarray(b, dtype=float)
+    num = np.concatenate([np.zeros(nk), bv])  # b_j at lag j + nk - 1
+    return lfilter(num, np.concatenate([[1.0], np.asarray(a, dtype=float)]), u)
+
+
+def fit_percent(y: Sequence[float] | np.ndarray, y_hat: Sequence[float] | np.ndarray) -> float:
+    r"""Normalised fit [%]: :math:`100\,(1 - \lVert y - \hat y\rVert / \lVert y - \bar y\rVert)`.
+
+    100 is a perfect fit, 0 is no better than the mean, negative is worse; ``-inf`` for a
+    non-finite prediction (a diverging simulation).
+    """
+    yv = np.asarray(y, dtype=float)
+    yh = np.asarray(y_hat, dtype=float)
+    if yv.shape != yh.shape or yv.size == 0:
+        raise ValueError(
+            f"y and y_hat must have equal, non-zero length, got {yv.shape}, {yh.shape}")
+    if not np.all(np.isfinite(yh)):
+        return -math.inf
+    den = float(np.linalg.norm(yv - yv.mean()))
+    if den == 0.0:
+        return -math.inf
+    return 100.0 * (1.0 - float(np.linalg.norm(yv - yh)) / den)
+
+
+@dataclass(frozen=True)
+class WhitenessTest:
+    r"""Result of :func:`whiteness_test` (Box-Pierce / Ljung-Box portmanteau test).
+
+    Attributes
+    ----------
+    autocorrelation : tuple of float
+        Normalised autocorrelation :math:`r_\tau`, lags 1..``max_lag``.
+    statistic : float
+        :math:`Q = N (N + 2) \sum_\tau r_\tau^2 / (N - \tau)` (Ljung-Box).
+    threshold : float
+        :math:`\chi^2_{m}` quantile at the test's confidence level.
+    band : float
+        Per-lag confidence band :math:`z / \sqrt{N}` of :math:`r_\tau`.
+    outside_band : int
+        Lags whose :math:`|r_\tau|` exceeds ``band``.
+    white : bool
+        ``statistic <= threshold``.
+    """
+
+    autocorrelation: tuple[float, ...]
+    statistic: float
+    threshold: float
+    band: float
+    outside_band: int
+    white: bool
+
+
+def _normal_quantile(p: float) -> float:
+    """Return the standard normal quantile (Acklam's rational approximation, |error| < 1.2e-9)."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p!r}")
+    a = (-3.969683028665376e01, 2.209460984245205e02, -2.759285104469687e02,
+         1.383577518672690e02, -3.066479806614716e01, 2.506628277459239e00)
+    b = (-5.447609879822406e01, 1.615858368580409e02, -1.556989798598866e02,
+         6.680131188771972e01, -1.328068155288572e01)
+    c = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00,
+         -2.549732539343734e00, 4.374664141464968e00, 2.938163982698783e00)
+    d = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00,
+         3.754408661907416e00)
+    lo = 0.02425
+    if p < lo or p > 1.0 - lo:
+        q = math.sqrt(-2.0 * math.log(p if p < lo else 1.0 - p))
+        x = (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / (
+            (((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1.0)
+        return x if p < lo else -x
+    q = p - 0.5
+    r = q * q
+    return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q / (
+        ((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0)
+
+
+def chi2_quantile(p: float, dof: int) -> float:
+    r"""Quantile of :math:`\chi^2_{dof}` (Wilson-Hilferty, within ~1 % for dof >= 5)."""
+    if dof < 1:
+        raise ValueError(f"dof must be >= 1, got {dof!r}")
+    z = _normal_quantile(p)
+    h = 2.0 / (9.0 * dof)
+    return dof * (1.0 - h + z * math.sqrt(h)) ** 3
+
+
+def whiteness_test(
+    residuals: Sequence[float] | np.ndarray, max_lag: int = 25, confidence: float = 0.99
+) -> WhitenessTest:
+    r"""Portmanteau test that ``residuals`` are white (no autocorrelation at lags 1..max_lag).
+
+    .. math:: r_\tau = \frac{\sum_k \varepsilon_k \varepsilon_{k-\tau}}{\sum_k
+              \varepsilon_k^2}, \qquad Q = N(N+2)\sum_{\tau=1}^{m}\frac{r_\tau^2}{N-\tau}
+              \sim \chi^2_m
+
+    Parameters
+    ----------
+    residuals : array-like
+        Prediction errors (mean removed here).
+    max_lag : int
+        Number of lags m tested, >= 1 and < N/2.
+    confidence : float
+        Confidence level of the test in (0, 1).
+
+    Returns
+    -------
+    WhitenessTest
+        The autocorrelation, statistic, threshold and verdict.
+    """
+    e = np.asarray(residuals, dtype=float)
+    n = e.size
+    if max_lag < 1 or n < 2 * max_lag + 2:
+        raise ValueError(f"need max_lag >= 1 and at least {2 * max_lag + 2} residuals, got "
+                         f"max_lag={max_lag}, {n} residuals")
+    if not np.all(np.isfinite(e)):
+        raise ValueError("residuals must be finite")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    e = e - e.mean()
+    energy = float(e @ e)
+    if energy == 0.0:
+        r = np.zeros(max_lag)
+    else:
+        r = np.array([float(e[lag:] @ e[:-lag]) / energy for lag in range(1, max_lag + 1)])
+    lags = np.arange(1, max_lag + 1)
+    q = float(n * (n + 2) * np.sum(r * r / (n - lags)))
+    threshold = chi2_quantile(confidence, max_lag)
+    band = _normal_quantile(0.5 + 0.5 * confidence) / math.sqrt(n)
+    return WhitenessTest(tuple(float(v) for v in r), q, threshold, band,
+                         int(np.sum(np.abs(r) > band)), q <= threshold)
 
 
 def _expm(m: np.ndarray) -> np.ndarray:
@@ -260,6 +499,57 @@ def second_order_zoh(c1: float, c2: float, c3: float, dt: float) -> tuple[float,
     return a1, a2, b1, b2
 
 
+def second_order_zoh_delayed(
+    c1: float, c2: float, c3: float, dt: float, delay_fraction: float
+) -> tuple[float, float, float, float, float]:
+    r"""ZOH discretisation of Eq. 8 with the input applied a fraction of a sample late.
+
+    The command :math:`u_k` acts on :math:`[t_k + fT, t_{k+1} + fT)`, :math:`0 \le f < 1`
+    (a sub-sample latency from the sample to the valve). With
+    :math:`\Phi = e^{AT}`, :math:`\Gamma_0 = \int_0^{(1-f)T} e^{As}ds\,B`,
+    :math:`\Gamma_1 = e^{A(1-f)T}\int_0^{fT} e^{As}ds\,B` and :math:`y = Cx`,
+
+    .. math:: y_k = -a_1 y_{k-1} - a_2 y_{k-2} + b_1 u_{k-1} + b_2 u_{k-2} + b_3 u_{k-3},
+
+    :math:`b_1 = C\Gamma_0`, :math:`b_2 = C\Phi\Gamma_0 + a_1 C\Gamma_0 + C\Gamma_1`,
+    :math:`b_3 = C\Phi\Gamma_1 + a_1 C\Gamma_1`; :math:`f = 0` is :func:`second_order_zoh`.
+
+    Parameters
+    ----------
+    c1, c2, c3 : float
+        Eq. 8 coefficients.
+    dt : float
+        Sample time [s].
+    delay_fraction : float
+        :math:`f` in [0, 1).
+
+    Returns
+    -------
+    tuple of float
+        :math:`(a_1, a_2, b_1, b_2, b_3)`.
+    """
+    if dt <= 0.0:
+        raise ValueError(f"dt must be > 0, got {dt!r}")
+    f = float(delay_fraction)
+    if not 0.0 <= f < 1.0:
+        raise ValueError(f"delay_fraction must be in [0, 1), got {delay_fraction!r}")
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 0] = -c3
+    aug[1, 1] = -c2
+    aug[1, 2] = c1
+    phi = _expm(aug * dt)[:2, :2]
+    e0 = _expm(aug * (1.0 - f) * dt)
+    gamma0 = e0[:2, 2]
+    gamma1 = e0[:2, :2] @ _expm(aug * f * dt)[:2, 2]
+    a1 = -float(np.trace(phi))
+    a2 = float(np.linalg.det(phi))
+    b1 = float(gamma0[0])
+    b2 = float((phi @ gamma0)[0] + a1 * gamma0[0] + gamma1[0])
+    b3 = float((phi @ gamma1)[0] + a1 * gamma1[0])
+    return a1, a2, b1, b2, b3
+
+
 def arx_to_continuous(
     a1: float, a2: float, b1: float, b2: float, dt: float
 ) -> tuple[float, float, float]:
@@ -294,4 +584,17 @@ def arx_to_continuous(
     return c1, c2, c3
 
 
-__all__ = ["ArxFit", "arx_to_continuous", "fit_arx", "prbs", "second_order_zoh"]
+__all__ = [
+    "ArxFit",
+    "WhitenessTest",
+    "arx_to_continuous",
+    "chi2_quantile",
+    "fit_arx",
+    "fit_percent",
+    "lfilter",
+    "prbs",
+    "second_order_zoh",
+    "second_order_zoh_delayed",
+    "simulate_arx",
+    "whiteness_test",
+]

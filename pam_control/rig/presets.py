@@ -19,7 +19,8 @@ import yaml
 
 from pam_control.rig.physics import RigParams
 
-PRESET_NAMES: tuple[str, ...] = ("paper", "paper_load", "realistic", "realistic_load")
+PRESET_NAMES: tuple[str, ...] = (
+    "paper", "paper_load", "realistic", "realistic_load", "slow", "slow_load")
 """The presets shipped in ``config/rig_presets.yaml``."""
 
 PRESETS_FILE = "rig_presets.yaml"
@@ -143,7 +144,7 @@ def load_preset(
     ----------
     name : str
         Preset name, e.g. ``"paper"``, ``"paper_load"``, ``"realistic"``,
-        ``"realistic_load"``.
+        ``"realistic_load"``, ``"slow"``, ``"slow_load"``.
     overrides : mapping, optional
         ``{field: value}`` applied last (SI units, see :class:`RigParams`).
     path : str or path-like, optional

@@ -1,0 +1,86 @@
+"""Run the identification experiment against the simulated rig in simulated time (no ROS).
+
+The same :class:`~pam_control.identify.design.Experiment` the node steps, driven by a
+:class:`~pam_control.rig.physics.RigModel` sampled every T through its ADC, with the command
+applied ``latency`` seconds after the sample (the graph's sample -> valve time). For tests,
+for designing an experiment before running it on a rig, and for the documentation's numbers.
+"""
+
+from __future__ import annotations
+
+from pam_control.core.units import DEG_PER_RAD, P0_PA, PA_PER_KPA
+from pam_control.identify.analysis import Dataset, make_dataset
+from pam_control.identify.design import EXCITE, Experiment
+from pam_control.rig.physics import RigModel, counts_to_degrees
+
+
+def run_experiment(experiment: Experiment, model: RigModel, latency: float = 0.0,
+                   max_samples: int = 100_000,
+                   pressures: list[tuple[float, float]] | None = None) -> Experiment:
+    """Step ``experiment`` on ``model`` until it finishes; return it (its record filled).
+
+    Parameters
+    ----------
+    experiment : Experiment
+        A fresh experiment.
+    model : RigModel
+        The rig (its time is advanced).
+    latency : float
+        Delay from the sample to the valve setpoint [s], in [0, T).
+    max_samples : int
+        Safety bound on the number of samples.
+    pressures : list, optional
+        If given, receives ``(t, (P1 - P2)/2 [kPa])`` of the valve module's pressure sensors
+        at every sample, as the ``valve/pressures`` topic reports them.
+    """
+    dt = experiment.cfg.dt
+    if not 0.0 <= latency < dt:
+        raise ValueError(f"latency must be in [0, {dt}) s, got {latency!r}")
+    params = model.params
+    t0 = model.t
+    for k in range(max_samples):
+        t = t0 + k * dt
+        model.advance_to(t)
+        y = counts_to_degrees(model.sample_adc(), params)
+        if pressures is not None:
+            p1, p2 = model.measured_pressures()
+            pressures.append((t, 0.5 * (p1 - p2) / PA_PER_KPA))
+        u = experiment.step(t, y)
+        model.advance_to(t + latency)
+        model.set_valve_setpoints(P0_PA + u * PA_PER_KPA, P0_PA - u * PA_PER_KPA)
+        if experiment.finished:
+            break
+    return experiment
+
+
+def dataset_of(experiment: Experiment, quantum: float = 0.0,
+               pressures: list[tuple[float, float]] | None = None) -> Dataset:
+    """Return the excitation of a finished experiment as a :class:`Dataset` (deg, kPa).
+
+    ``pressures``: ``(t [s], measured ΔP [kPa])`` pairs (see :func:`run_experiment`); their
+    mean during the settle phase is the pressure at rest.
+    """
+    rec = experiment.record
+    sl = experiment.excitation_slice()
+    if sl.stop - sl.start < 10:
+        raise ValueError("the experiment has no excitation phase to analyse "
+                         f"({experiment.message or experiment.phase})")
+    pt = pv = rest_p = None
+    if pressures:
+        pt = [t for t, _ in pressures]
+        pv = [p for _, p in pressures]
+        t_ex = rec.t[sl.start]
+        rest = [p for t, p in pressures if t_ex - experiment.cfg.settle_time <= t < t_ex]
+        rest_p = sum(rest) / len(rest) if rest else None
+    return make_dataset(rec.t[sl], rec.y[sl], rec.u[sl], y0=experiment.y0,
+                        u0=experiment.cfg.operating_point, rest=experiment.settle_values(),
+                        dt=experiment.cfg.dt, quantum=quantum, pressure_t=pt, pressure=pv,
+                        pressure_rest=rest_p)
+
+
+def quantum_deg(model: RigModel) -> float:
+    """ADC resolution of ``model``'s potentiometer [deg]."""
+    return model.params.rad_per_count * DEG_PER_RAD
+
+
+__all__ = ["EXCITE", "dataset_of", "quantum_deg", "run_experiment"]

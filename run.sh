@@ -4,6 +4,7 @@
 #   ./run.sh demo  [bringup args]     the whole graph on the fake rig (AFSMC, mixed sine, 20 s)
 #   ./run.sh test  [pytest args]      the test suite
 #   ./run.sh experiments [args]       the paper's experiments (offline by default)
+#   ./run.sh identify [args]          identify the joint through the graph (--fake-rig --preset X)
 #   ./run.sh bench <name> [args]      a benchmark from benchmarks/ (e.g. latency, controller_step)
 #   ./run.sh python [args]            the project's Python, with everything set up
 #
@@ -77,10 +78,11 @@ case "$cmd" in
   demo) own_domain; exec "$py" -m pam_control.bringup "$@" ;;
   test) exec "$py" -m pytest test "$@" ;;
   experiments) own_domain; exec "$py" -m pam_control.experiments.cli "$@" ;;
+  identify) own_domain; exec "$py" -m pam_control.nodes.identify "$@" ;;
   bench)
     name="${1:-}"; [ -n "$name" ] || die "usage: ./run.sh bench <name> (see benchmarks/)"; shift
     [ -f "benchmarks/bench_${name}.py" ] || die "no benchmark benchmarks/bench_${name}.py"
     own_domain; exec "$py" "benchmarks/bench_${name}.py" "$@" ;;
   python) exec "$py" "$@" ;;
-  *) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; [ -z "$cmd" ] && exit 0; exit 2 ;;
+  *) sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; [ -z "$cmd" ] && exit 0; exit 2 ;;
 esac

@@ -218,6 +218,14 @@ class Experiment:
         if self.phase in (SETTLE, EXCITE):
             self._start_ramp(self.record.t[-1] if self.record.t else 0.0, ABORTED, reason)
 
+    def abort_now(self, reason: str) -> None:
+        """End at once, without a ramp: only when no samples arrive to ramp on (the valve
+        driver's watchdog then holds the safe state)."""
+        if not self.finished:
+            self.phase = ABORTED
+            self.message = reason
+            self._u = 0.0
+
     def _start_ramp(self, t: float, end_phase: str, message: str) -> None:
         self.phase = RAMP
         self._end_phase = end_phase

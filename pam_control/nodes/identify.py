@@ -1,0 +1,615 @@
+r"""identify: identify the joint through the graph and write the controller's model.
+
+The node drives the joint exactly as ``afsmc_controller`` does: one ``pressure_command``
+(``sensor_msgs/FluidPressure``, ΔP in Pa, stamped with the sample it answers) per
+``joint_states`` sample, event-driven at 200 Hz, through the unchanged ``valve_driver``. The
+experiment (settle at the operating point, PRBS excitation with an amplitude designed for
+the angle envelope, ramp out) is :class:`pam_control.identify.design.Experiment`; leaving
+the envelope, Ctrl-C or SIGTERM end it with ΔP ramped to 0. It also listens to
+``valve/pressures`` (the regulators' own sensors) to identify their dead time and lag.
+
+Afterwards the analysis (:mod:`pam_control.identify.analysis`) fits and validates the model
+and the node writes, into ``output.dir``: ``report.md``, figures, ``result.json`` and — only
+if the experiment and the model pass every check — ``afsmc_controller_identified.yaml``, a
+parameter file for ``afsmc_controller --ros-args --params-file``.
+
+``identify --fake-rig --preset NAME`` starts fake_hardware, valve_driver and angle_sensor in
+this process (python-can's in-process bus needs that); without it only this node runs,
+against whatever drivers are on the graph (a real CAN bus). Exit code 0: model written;
+1: experiment or model rejected; 2: start-up error. Details: ``msg_docs/identify.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, JointState
+
+from pam_control.core.arx import TABLE1_A, TABLE1_B
+from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
+from pam_control.identify.analysis import AnalysisConfig, IdentificationResult, identify, \
+    make_dataset
+from pam_control.identify.design import ABORTED, EXCITE, SETTLE, Experiment, \
+    ExperimentConfig, as_tuple
+from pam_control.identify.report import PARAMS_FILE, controller_parameters, write_outputs
+from pam_control.nodes.common import (
+    ERROR,
+    OK,
+    QOS_CONTROL,
+    QOS_STREAM,
+    WARN,
+    Diagnostics,
+    ParameterTable,
+    ParamSpec,
+    describe_specs,
+    steady_clock,
+)
+
+DESCRIPTION = ("Identifies the joint through the graph (PRBS dP on pressure_command, angle "
+               "from joint_states) and writes the afsmc_controller model file and a report.")
+SUPERVISION_PERIOD = 0.05
+"""Period [s] of the check that samples keep arriving."""
+SAMPLE_GAP_LIMIT = 0.2
+"""No joint_states for this long [s] while running ends the experiment."""
+RESULT_FILE = "result.json"
+
+
+def _coefficients(name: str) -> Any:
+    def check(value: list[float]) -> str | None:
+        if len(value) < 1 or not all(isinstance(v, float) and math.isfinite(v) for v in value):
+            return f"{name} must be a non-empty list of finite numbers, got {list(value)}"
+        return None
+    return check
+
+
+_RO = {"read_only": True}
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("joint_name", "pam_joint", "joint to read in joint_states", **_RO),
+    ParamSpec("sample_period", 0.005, "sampling period T of the angle sensor", units="s",
+              range=(5e-4, 1.0), **_RO),
+    ParamSpec("experiment.operating_point", 0.0, "dP about which the joint is excited "
+              "(ramped to at start)", units="Pa", range=(-1.5e5, 1.5e5), **_RO),
+    ParamSpec("experiment.amplitude", 0.0, "PRBS amplitude; 0 = designed from the prior "
+              "model and the envelope, then corrected after the pilot", units="Pa",
+              range=(0.0, 2e5), **_RO),
+    ParamSpec("experiment.min_amplitude", 2000.0, "lowest designed amplitude", units="Pa",
+              range=(1.0, 2e5), **_RO),
+    ParamSpec("experiment.max_amplitude", 30000.0, "highest designed amplitude", units="Pa",
+              range=(1.0, 2e5), **_RO),
+    ParamSpec("experiment.peak_fraction", 0.6, "share of the envelope room the predicted "
+              "peak may use", range=(0.05, 1.0), **_RO),
+    ParamSpec("experiment.envelope", 0.5236, "the experiment ends (dP ramped to 0) when "
+              "|theta| exceeds this", units="rad", range=(0.001, 1.5), **_RO),
+    ParamSpec("experiment.prbs_order", 9, "PRBS register length (period 2^n - 1 bits)",
+              range=(2, 20), **_RO),
+    ParamSpec("experiment.prbs_hold", 2, "samples per PRBS bit (band ~ 1/(2 hold T))",
+              range=(1, 100), **_RO),
+    ParamSpec("experiment.seed", 1, "PRBS seed", range=(0, 2**31 - 1), **_RO),
+    ParamSpec("experiment.settle_time", 1.0, "rest at the operating point before the "
+              "excitation (rest angle, noise)", units="s", range=(0.0, 10.0), **_RO),
+    ParamSpec("experiment.pilot_time", 3.0, "excitation after which a designed amplitude is "
+              "corrected from the measured peak (0 = off)", units="s", range=(0.0, 30.0),
+              **_RO),
+    ParamSpec("experiment.duration", 30.0, "excitation length (at most 60 s)", units="s",
+              range=(1.0, 60.0), **_RO),
+    ParamSpec("experiment.ramp_time", 0.5, "ramps of dP (start, end, abort): never a step",
+              units="s", range=(0.0, 5.0), **_RO),
+    ParamSpec("experiment.prior_a", list(TABLE1_A), "prior ARX a (deg, kPa) for the "
+              "amplitude design", check=_coefficients("experiment.prior_a"), **_RO),
+    ParamSpec("experiment.prior_b", list(TABLE1_B), "prior ARX b [deg/kPa] for the "
+              "amplitude design", check=_coefficients("experiment.prior_b"), **_RO),
+    ParamSpec("experiment.start_timeout", 15.0, "longest wait for the valve driver and the "
+              "first samples", units="s", range=(0.1, 600.0), **_RO),
+    ParamSpec("analysis.validation_fraction", 0.3, "share of the excitation held out for "
+              "validation", range=(0.05, 0.7), **_RO),
+    ParamSpec("analysis.min_validation_fit", 60.0, "least simulation fit on the held-out "
+              "data for a model to be written", units="%", range=(0.0, 100.0), **_RO),
+    ParamSpec("analysis.min_snr", 10.0, "least output std over the noise at rest",
+              range=(1.0, 1e6), **_RO),
+    ParamSpec("analysis.max_dead_time", 0.06, "dead-time search range", units="s",
+              range=(0.0, 0.25), **_RO),
+    ParamSpec("analysis.max_lag", 0.2, "lag search range", units="s", range=(0.0, 1.0),
+              **_RO),
+    ParamSpec("analysis.use_pressures", True, "identify the regulators from valve/pressures "
+              "when the valve module reports them", **_RO),
+    ParamSpec("output.dir", "out/identify", "directory of report.md, figures, result.json "
+              "and the parameter file", **_RO),
+    ParamSpec("output.params_file", "", "parameter file path; empty = <output.dir>/"
+              + PARAMS_FILE, **_RO),
+)
+
+
+def _cross_check(v: dict[str, Any]) -> str | None:
+    if v["experiment.min_amplitude"] > v["experiment.max_amplitude"]:
+        return "experiment.min_amplitude must be <= experiment.max_amplitude"
+    if v["experiment.pilot_time"] >= v["experiment.duration"]:
+        return "experiment.pilot_time must be < experiment.duration"
+    try:
+        experiment_config(v)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def experiment_config(v: dict[str, Any]) -> ExperimentConfig:
+    """Build the :class:`ExperimentConfig` (deg, kPa) from the node's SI parameters."""
+    return ExperimentConfig(
+        dt=v["sample_period"],
+        operating_point=v["experiment.operating_point"] * KPA_PER_PA,
+        amplitude=v["experiment.amplitude"] * KPA_PER_PA,
+        min_amplitude=v["experiment.min_amplitude"] * KPA_PER_PA,
+        max_amplitude=v["experiment.max_amplitude"] * KPA_PER_PA,
+        peak_fraction=v["experiment.peak_fraction"],
+        envelope=v["experiment.envelope"] * DEG_PER_RAD,
+        prbs_order=v["experiment.prbs_order"], prbs_hold=v["experiment.prbs_hold"],
+        seed=v["experiment.seed"], settle_time=v["experiment.settle_time"],
+        pilot_time=v["experiment.pilot_time"], duration=v["experiment.duration"],
+        ramp_time=v["experiment.ramp_time"], prior_a=as_tuple(v["experiment.prior_a"]),
+        prior_b=as_tuple(v["experiment.prior_b"]))
+
+
+def analysis_config(v: dict[str, Any], quantum_deg: float = 0.0) -> AnalysisConfig:
+    """Build the :class:`AnalysisConfig` from the node's parameters."""
+    return AnalysisConfig(
+        dt=v["sample_period"], validation_fraction=v["analysis.validation_fraction"],
+        min_validation_fit=v["analysis.min_validation_fit"], min_snr=v["analysis.min_snr"],
+        max_dead_time=v["analysis.max_dead_time"], max_lag=v["analysis.max_lag"],
+        quantum=quantum_deg)
+
+
+class Identify(Node):
+    """Runs one identification experiment on the graph; see the module docstring.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
+        ``parameter_overrides``, ``cli_args``).
+
+    Attributes
+    ----------
+    experiment : Experiment
+        The experiment (its record holds every sample and command).
+    pressures : list of tuple
+        ``(t [s], (P1 - P2)/2 [kPa])`` from ``valve/pressures``.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("identify", **kwargs)
+        self._params = ParameterTable(self, PARAMS, _cross_check)
+        self.experiment = Experiment(experiment_config(self._params.values))
+        self.pressures: list[tuple[float, float]] = []
+        self.applied: dict[int, float] = {}
+        """``stamp [ns] -> ΔP [kPa]`` the valve driver accepted and wrote (valve/setpoints)."""
+        self.commands_not_applied = 0
+        self._joint = self._params["joint_name"]
+        self._index: int | None = None
+        self._t0_ns: int | None = None
+        self._last_sample = time.monotonic()
+        self._created = time.monotonic()
+        self._started = False
+        self._reported = ""
+        self.start_error = ""
+        self._msg = FluidPressure()
+        self._pub = self.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
+        self._sub = self.create_subscription(JointState, "joint_states", self._on_sample,
+                                             QOS_CONTROL)
+        self._psub = None
+        if self._params["analysis.use_pressures"]:
+            self._psub = self.create_subscription(JointState, "valve/pressures",
+                                                  self._on_pressures, QOS_STREAM)
+        self._ssub = self.create_subscription(JointState, "valve/setpoints", self._on_setpoints,
+                                              QOS_STREAM)
+        self._timer = self.create_timer(SUPERVISION_PERIOD, self._supervise,
+                                        clock=steady_clock())
+        self._diag = Diagnostics(self, self._fill)
+
+    # --- hot path ---------------------------------------------------------------------------
+    def _on_sample(self, msg: JointState) -> None:
+        exp = self.experiment
+        if exp.finished or self.start_error:
+            return
+        if not self._started:
+            if self._pub.get_subscription_count() < 1:
+                return  # no valve driver yet: do not start an experiment nobody executes
+            self._started = True
+            self.get_logger().info(f"valve driver connected: starting ({exp.cfg.duration:g} s "
+                                   f"of excitation, envelope +/-{exp.cfg.envelope:.1f} deg)")
+        if self._index is None:
+            names = list(msg.name)
+            self._index = names.index(self._joint) if self._joint in names else 0
+        if self._index >= len(msg.position):
+            return
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if self._t0_ns is None:
+            self._t0_ns = stamp_ns
+        theta = msg.position[self._index]
+        self._last_sample = time.monotonic()
+        if not math.isfinite(theta):
+            return
+        try:
+            u = exp.step((stamp_ns - self._t0_ns) * 1e-9, theta * DEG_PER_RAD)
+        except ValueError:
+            return
+        m = self._msg
+        m.header.stamp = stamp
+        m.fluid_pressure = u * PA_PER_KPA
+        self._pub.publish(m)
+        self._log_transitions()
+
+    def _on_pressures(self, msg: JointState) -> None:
+        if self._t0_ns is None or len(msg.effort) < 2:
+            return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.pressures.append(((stamp_ns - self._t0_ns) * 1e-9,
+                               0.5 * (msg.effort[0] - msg.effort[1]) * KPA_PER_PA))
+
+    def _on_setpoints(self, msg: JointState) -> None:
+        if len(msg.effort) >= 2:
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            self.applied[stamp_ns] = 0.5 * (msg.effort[0] - msg.effort[1]) * KPA_PER_PA
+
+    # --- supervision ------------------------------------------------------------------------
+    def _log_transitions(self) -> None:
+        exp = self.experiment
+        key = f"{exp.phase}:{exp.message}"
+        if key == self._reported:
+            return
+        self._reported = key
+        if exp.phase == EXCITE:
+            self.get_logger().info(f"excitation: PRBS +/-{exp.amplitude:.2f} kPa about "
+                                   f"{exp.cfg.operating_point:g} kPa, rest angle "
+                                   f"{exp.y0:+.2f} deg")
+        elif exp.message and exp.message != "completed" and self._diag is not None:
+            self._diag.fault("experiment", exp.message, ERROR)
+        elif exp.finished:
+            self.get_logger().info(f"experiment {exp.phase}: {exp.message}")
+
+    def _supervise(self) -> None:
+        exp = self.experiment
+        now = time.monotonic()
+        if exp.finished or self.start_error:
+            return
+        if not self._started:
+            if now - self._created > self._params["experiment.start_timeout"]:
+                self.start_error = (
+                    f"no valve driver on pressure_command and/or no joint_states within "
+                    f"{self._params['experiment.start_timeout']:g} s (subscribers "
+                    f"{self._pub.get_subscription_count()}): nothing was excited")
+                self._diag.fault("start", self.start_error, ERROR)
+            return
+        if now - self._last_sample > SAMPLE_GAP_LIMIT and exp.phase in (SETTLE, EXCITE):
+            exp.abort_now(f"joint_states stopped for {now - self._last_sample:.2f} s: "
+                          "experiment ended (the valve driver's watchdog holds the safe state)")
+            self._log_transitions()
+
+    def request_stop(self, reason: str) -> None:
+        """End the experiment (ΔP ramps to 0 on the next samples)."""
+        self.experiment.stop(reason)
+        self._log_transitions()
+
+    @property
+    def finished(self) -> bool:
+        """The experiment is over (ΔP back at 0) or could not start."""
+        return self.experiment.finished or bool(self.start_error)
+
+    def _fill(self) -> tuple[int, str, dict[str, Any]]:
+        exp = self.experiment
+        values = {"phase": exp.phase, "samples": len(exp.record.t),
+                  "amplitude_kpa": exp.amplitude, "u_kpa": exp.u,
+                  "pressures": len(self.pressures)}
+        if self.start_error:
+            return ERROR, self.start_error, values
+        if exp.phase == ABORTED:
+            return WARN, exp.message, values
+        return OK, exp.phase if self._started else "waiting for the valve driver", values
+
+    # --- results ------------------------------------------------------------------------------
+    def analyse(self, quantum_deg: float = 0.0) -> IdentificationResult | None:
+        """Analyse the recorded excitation (None if there was none to analyse)."""
+        exp = self.experiment
+        rec = exp.record
+        sl = exp.excitation_slice()
+        if sl.stop - sl.start < 50:
+            return None
+        t_ex = rec.t[sl.start]
+        rest_p = [p for t, p in self.pressures if t_ex - exp.cfg.settle_time <= t < t_ex]
+        u = applied_commands(rec.t, rec.u, self._t0_ns or 0, self.applied, exp.cfg.dt)
+        self.commands_not_applied = int(np.sum(np.asarray(u)[sl] != np.asarray(rec.u)[sl]))
+        ds = make_dataset(
+            rec.t[sl], rec.y[sl], u[sl], y0=exp.y0, u0=exp.cfg.operating_point,
+            rest=exp.settle_values(), dt=exp.cfg.dt, quantum=quantum_deg,
+            pressure_t=[t for t, _ in self.pressures] or None,
+            pressure=[p for _, p in self.pressures] or None,
+            pressure_rest=float(np.mean(rest_p)) if rest_p else None)
+        return identify(ds, analysis_config(self._params.values, quantum_deg))
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The node's parameter values."""
+        return dict(self._params.values)
+
+
+def applied_commands(t: Sequence[float], u: Sequence[float], t0_ns: int,
+                     applied: dict[int, float], dt: float) -> list[float]:
+    """The ΔP [kPa] in effect after each sample, from what the valve driver reported writing.
+
+    A command the driver accepted is reported on ``valve/setpoints`` with its sample's stamp.
+    One it rejected (stale after a stall of the machine) left the previous setpoint in
+    effect; after the driver's watchdog (4 samples without a command, 20 ms) its safe state
+    ΔP = 0. Without any report at all (no ``valve/setpoints`` on the graph) the sent
+    commands are returned unchanged.
+    """
+    if not applied:
+        return list(u)
+    out: list[float] = []
+    last, missing = 0.0, 0
+    for ti, ui in zip(t, u, strict=True):
+        key = t0_ns + int(round(ti * 1e9))
+        value = applied.get(key)
+        if value is None:  # allow a 1 us rounding of the float time
+            value = applied.get(key + 1, applied.get(key - 1))
+        if value is not None:
+            last, missing = (ui if abs(value - ui) < 1e-6 else value), 0  # value: clamped
+        else:
+            missing += 1
+            if missing * dt >= 0.02 - 1e-9:
+                last = 0.0
+        out.append(last)
+    return out
+
+
+# --- the executable ---------------------------------------------------------------------------
+_stop: list[int] = []
+
+
+def _on_signal(signum: int, frame: Any) -> None:
+    _stop.append(signum)
+
+
+def _fake_rig_nodes(context: Any, preset: str, seed: int, channel: str,
+                    namespace: str | None) -> list[Any]:
+    """fake_hardware, valve_driver, angle_sensor on the in-process bus ``channel``."""
+    from rclpy.parameter import Parameter
+
+    from pam_control.nodes.angle_sensor import AngleSensor
+    from pam_control.nodes.fake_hardware import FakeHardware
+    from pam_control.nodes.valve_driver import ValveDriver
+
+    can = [Parameter("can.interface", value="inproc"), Parameter("can.channel", value=channel)]
+    ns = {"namespace": namespace} if namespace else {}
+    nodes: list[Any] = []
+    try:
+        nodes.append(FakeHardware(context=context, parameter_overrides=[
+            *can, Parameter("preset", value=preset), Parameter("seed", value=seed),
+            Parameter("true_state_period", value=0.0)], **ns))
+        nodes.append(ValveDriver(context=context, parameter_overrides=can, **ns))
+        nodes.append(AngleSensor(context=context, parameter_overrides=can, **ns))
+    except BaseException:
+        for node in reversed(nodes):
+            _destroy(node)
+        raise
+    return nodes
+
+
+def _destroy(node: Any) -> None:
+    safe = getattr(node, "shutdown_safely", None)
+    try:
+        if safe is not None:
+            safe()
+        node.destroy_node()
+    except Exception as exc:  # noqa: BLE001 - keep tearing down the rest
+        print(f"identify: destroying {node.get_name()} failed: {exc}", file=sys.stderr)
+
+
+def _usage() -> str:
+    return (
+        "usage: identify [--fake-rig] [--preset NAME] [--rig-seed N] [--namespace NS] "
+        "[--executor events|single] [--ros-args ...]\n\n" + DESCRIPTION + "\n\n"
+        "  --fake-rig          also start fake_hardware, valve_driver and angle_sensor in this\n"
+        "                      process (in-process CAN bus); default: only this node, against\n"
+        "                      the drivers on the graph (real CAN)\n"
+        "  --preset NAME       rig preset of the fake rig (implies --fake-rig; default paper)\n"
+        "  --rig-seed N        noise seed of the fake rig (default 0)\n"
+        "  --namespace NS      namespace of the nodes started here (default: ROS args, /pam\n"
+        "                      with --fake-rig)\n\n"
+        "Exit code 0: model written; 1: experiment or model rejected; 2: start-up error.\n\n"
+        "Parameters (-p name:=value after --ros-args, or --params-file):\n"
+        + describe_specs(PARAMS))
+
+
+def _pop(args: list[str], name: str, default: str | None) -> str | None:
+    end = args.index("--ros-args") if "--ros-args" in args else len(args)
+    if name in args[:end]:
+        i = args.index(name)
+        if i + 1 >= end:
+            raise SystemExit(f"identify: {name} needs a value")
+        value = args[i + 1]
+        del args[i:i + 2]
+        return value
+    return default
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console script ``identify``: run one identification, write the outputs, exit."""
+    import os
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from pam_control.nodes.common import make_executor
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    end = args.index("--ros-args") if "--ros-args" in args else len(args)
+    if "-h" in args[:end] or "--help" in args[:end]:
+        print(_usage())
+        return 0
+    fake = "--fake-rig" in args[:end]
+    if fake:
+        args.remove("--fake-rig")
+    preset = _pop(args, "--preset", None)
+    fake = fake or preset is not None
+    preset = preset or "paper"
+    rig_seed = int(_pop(args, "--rig-seed", "0") or 0)
+    namespace = _pop(args, "--namespace", "/pam" if fake else None)
+    kind = _pop(args, "--executor", os.environ.get("PAM_EXECUTOR", "events")) or "events"
+    unknown = args[:args.index("--ros-args") if "--ros-args" in args else len(args)]
+    if unknown:
+        print(f"identify: unknown arguments {unknown}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    context = Context()
+    rclpy.init(args=["identify", *args], context=context,
+               signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    _stop.clear()
+    nodes: list[Any] = []
+    node: Identify | None = None
+    executor = None
+    code = 2
+    try:
+        executor = make_executor(kind, context)
+        if fake:
+            channel = "identify-" + (namespace or "/").strip("/").replace("/", "-")
+            nodes = _fake_rig_nodes(context, preset, rig_seed, channel, namespace)
+        ns = {"namespace": namespace} if namespace else {}
+        node = Identify(context=context, **ns)
+        for n in (*nodes, node):
+            executor.add_node(n)
+        deadline = math.inf
+        while context.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.05)
+            if _stop and math.isinf(deadline):
+                node.request_stop(f"stopped by signal {_stop[0]}: dP ramped to 0")
+                deadline = time.monotonic() + node.experiment.cfg.ramp_time + 1.0
+            if len(_stop) > 1 or time.monotonic() > deadline:
+                break  # second signal, or no samples to ramp on: the drivers' safe state
+        code = _finish(node, nodes, fake, preset, rig_seed)
+    except ValueError as exc:  # refused parameters
+        print(f"identify: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        for n in reversed(nodes):  # drivers first: valves safe before anything else
+            _destroy(n)
+        if node is not None:
+            _destroy(node)
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown(context=context)
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return code
+
+
+def _finish(node: Identify, drivers: list[Any], fake: bool, preset: str, rig_seed: int) -> int:
+    """Safe state, analysis, outputs, summary; return the exit code."""
+    for n in reversed(drivers):  # the analysis takes seconds: release the rig first
+        safe = getattr(n, "shutdown_safely", None)
+        if safe is not None:
+            safe()
+    exp = node.experiment
+    if node.start_error:
+        print(f"identify: {node.start_error}", file=sys.stderr)
+        return 2
+    params = node.params
+    out_dir = Path(params["output.dir"])
+    target = Path(params["output.params_file"] or out_dir / PARAMS_FILE)
+    quantum = 0.0
+    if fake:
+        from pam_control.rig.presets import load_preset
+
+        quantum = load_preset(preset).rad_per_count * DEG_PER_RAD
+    started = time.monotonic()
+    result = node.analyse(quantum)
+    summary: dict[str, Any] = {
+        "phase": exp.phase, "message": exp.message, "rig": f"fake rig {preset}" if fake
+        else "graph (real drivers)", "amplitude_kpa": exp.amplitude,
+        "pilot_amplitude_kpa": exp.pilot_amplitude, "samples": len(exp.record.t),
+        "commands_not_applied": node.commands_not_applied, "setpoints_reported": len(node.applied),
+        "pressures": len(node.pressures)}
+    if exp.phase == ABORTED:
+        # an aborted experiment never writes a model, even if its data would fit
+        if target.exists():
+            target.unlink()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        summary.update(ok=False, problems=[exp.message])
+        (out_dir / RESULT_FILE).write_text(json.dumps(summary, indent=2))
+        (out_dir / "report.md").write_text(
+            f"# Identification: {summary['rig']}\n\nVerdict: **ABORTED**: no parameter file "
+            f"written.\n\n* {exp.message}\n")
+        print(f"identify: ABORTED: {exp.message}", file=sys.stderr)
+        return 1
+    if result is None:
+        summary.update(ok=False, problems=["no excitation data recorded"])
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / RESULT_FILE).write_text(json.dumps(summary, indent=2))
+        print("identify: no excitation data recorded", file=sys.stderr)
+        return 1
+    context = {"rig": summary["rig"], "excitation": f"PRBS order "
+               f"{exp.cfg.prbs_order}, hold {exp.cfg.prbs_hold}, +/-{exp.amplitude:.2f} kPa "
+               f"(pilot {exp.pilot_amplitude:.2f} kPa), {exp.cfg.duration:g} s",
+               "envelope": f"+/-{exp.cfg.envelope:.1f} deg", "seed": exp.cfg.seed}
+    files = write_outputs(result, out_dir, params_path=target, context=context,
+                          source=summary["rig"])
+    summary.update(_result_summary(result))
+    summary["analysis_s"] = time.monotonic() - started
+    summary["params_file"] = str(files["params"]) if files["params"] else None
+    (out_dir / RESULT_FILE).write_text(json.dumps(summary, indent=2))
+    print(_format(summary, files))
+    return 0 if result.ok else 1
+
+
+def _result_summary(result: IdentificationResult) -> dict[str, Any]:
+    out: dict[str, Any] = {"ok": result.ok, "problems": list(result.problems),
+                           "warnings": list(result.warnings)}
+    s = result.structured
+    if s is not None:
+        out["fitted"] = {k: v.value for k, v in s.summary.params.items()}
+        out["fitted_2sigma"] = {k: [v.low, v.high] for k, v in s.summary.params.items()}
+        out["a"] = list(s.a)
+        out["b"] = list(s.b)
+        out["dead_time"] = s.dead_time
+        out["lag_tau"] = s.lag_tau
+        out["validation_fit"] = s.summary.validation_fit
+        out["dc_gain"] = s.summary.dc_gain.value
+    if result.regulator is not None:
+        r = result.regulator
+        out["regulator"] = {"dead_time": r.dead_time, "lag_tau": r.lag_tau, "gain": r.gain,
+                            "validation_fit": r.validation_fit}
+    if result.arx is not None:
+        f = result.arx.fit
+        out["arx"] = {"na": len(f.a), "nb": len(f.b), "nk": f.nk,
+                      "validation_fit": result.arx.validation_fit}
+    out["cross_check"] = result.cross_check
+    if result.ok:
+        out["controller_parameters"] = controller_parameters(result)
+    return out
+
+
+def _format(summary: dict[str, Any], files: dict[str, Any]) -> str:
+    lines = [f"identify ({summary['rig']}): {'OK' if summary['ok'] else 'REJECTED'}"]
+    for p in summary.get("problems", []):
+        lines.append(f"  problem: {p}")
+    if "a" in summary:
+        lines.append(f"  model.a {np.round(summary['a'], 5).tolist()}  model.b "
+                     f"{np.round(summary['b'], 5).tolist()}")
+        lines.append(f"  dead time {1e3 * summary['dead_time']:.2f} ms, lag "
+                     f"{1e3 * summary['lag_tau']:.2f} ms, validation fit "
+                     f"{summary['validation_fit']:.1f} %")
+    lines.append(f"  report {files['report']}")
+    lines.append(f"  parameter file {files['params'] or '(none: rejected)'}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

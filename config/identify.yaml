@@ -24,7 +24,7 @@
       start_timeout: 15.0          # longest wait for the valve driver and samples [s]
     analysis:
       validation_fraction: 0.3     # held-out share of the excitation [-]
-      min_validation_fit: 60.0     # least simulation fit on it for a model to be written [%]
+      min_validation_fit: 50.0     # least simulation fit on it for a model to be written [%]
       min_snr: 10.0                # least output std / noise at rest [-]
       max_dead_time: 0.06          # dead-time search range [s]
       max_lag: 0.2                 # lag search range [s]

@@ -20,6 +20,7 @@ NODES = {
     "reference_generator": "ReferenceGenerator",
     "afsmc_controller": "AfsmcController",
     "fake_hardware": "FakeHardware",
+    "identify": "Identify",
 }
 
 

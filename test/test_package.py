@@ -46,7 +46,7 @@ def test_setup_cfg_installs_scripts_where_ros2_run_looks() -> None:
 def test_public_executables_are_the_documented_ones() -> None:
     assert set(_setup_executables()) == {
         "valve_driver", "angle_sensor", "reference_generator", "afsmc_controller",
-        "fake_hardware", "bringup", "experiments"}
+        "fake_hardware", "bringup", "experiments", "identify"}
 
 
 @pytest.mark.parametrize("name", sorted(_setup_executables()))
@@ -68,7 +68,7 @@ def test_ruff_lint_and_docstyle() -> None:
 
 def test_core_never_imports_rclpy() -> None:
     offenders = []
-    for sub in ("core", "rig", "canbus", "sim"):
+    for sub in ("core", "rig", "canbus", "sim", "identify"):
         for path in sorted((REPO / "pam_control" / sub).glob("*.py")):
             tree = ast.parse(path.read_text())
             for node in ast.walk(tree):

@@ -224,8 +224,8 @@ def _impulse_response_all_pole(den: np.ndarray, n: int) -> np.ndarray:
 
     Partial fractions, :math:`h_k = \sum_i r_i p_i^k`, :math:`r_i = p_i^{m-1} /
     \prod_{j \ne i}(p_i - p_j)`, evaluated for all k at once; a plain recursion when two
-    poles nearly coincide (the residues would lose their precision). Overflows to ``inf`` for
-    an unstable model.
+    poles nearly coincide (the residues would lose their precision). All ``inf`` for an
+    unstable model (a pole outside the unit circle).
     """
     m = den.size - 1
     if m == 0:
@@ -233,6 +233,8 @@ def _impulse_response_all_pole(den: np.ndarray, n: int) -> np.ndarray:
         h[0] = 1.0 / den[0]
         return h
     poles = np.roots(den)
+    if np.max(np.abs(poles)) > 1.0 + 1e-12:
+        return np.full(n, np.inf)
     gaps = [abs(poles[i] - poles[j]) for i in range(m) for j in range(i + 1, m)]
     if not gaps or min(gaps) > 1e-4:
         k = np.arange(n)
@@ -264,7 +266,8 @@ def lfilter(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.ndarray
 
     The output is the convolution of :math:`B x` with the impulse response of :math:`1/A`
     (FFT, O(N log N)), so thousands of candidate models can be simulated quickly without
-    scipy. An unstable :math:`A` gives non-finite values instead of raising.
+    scipy. An unstable :math:`A` (a root outside the unit circle) gives NaN everywhere
+    instead of raising: its simulation is meaningless for validation.
 
     Parameters
     ----------

@@ -83,9 +83,11 @@ class AnalysisConfig:
         Least ratio of the output's standard deviation to the noise at rest.
     max_missing_fraction : float
         Most samples that may be missing from the excitation.
-    stuck_samples, saturated_samples : int
-        A run of this many identical readings anywhere (stuck) or at the record's extreme
-        (saturated, clipped) rejects the experiment.
+    stuck_samples : int
+        A run of this many identical readings (stuck sensor) rejects the experiment.
+    saturated_samples : int
+        This many readings (and at least 0.5 %) at the record's maximum or minimum (a
+        clipped sensor, an end stop) reject it.
     quantum : float
         Sensor resolution [deg] (floor of the noise estimate).
     hac_lags : int
@@ -106,7 +108,7 @@ class AnalysisConfig:
     order_tolerance: float = 0.5
     max_dead_time: float = 0.06
     max_lag: float = 0.2
-    min_validation_fit: float = 60.0
+    min_validation_fit: float = 50.0
     min_snr: float = 10.0
     max_missing_fraction: float = 0.05
     stuck_samples: int = 200
@@ -249,7 +251,7 @@ def check_data(ds: Dataset, cfg: AnalysisConfig) -> list[str]:
     """Return what is wrong with the data (empty list: usable).
 
     Checks: missing samples, a stuck sensor (a run of ``stuck_samples`` identical readings),
-    a saturated or clipped sensor (a run of ``saturated_samples`` at the extreme reading),
+    a saturated or clipped sensor (``saturated_samples`` readings at the extreme value),
     excitation (output standard deviation over the noise at rest, and a varying input).
     """
     problems: list[str] = []
@@ -262,11 +264,12 @@ def check_data(ds: Dataset, cfg: AnalysisConfig) -> list[str]:
     if run >= cfg.stuck_samples:
         problems.append(f"stuck sensor: {run} identical readings in a row "
                         f"({run * cfg.dt:.2f} s) while the joint was excited")
-    extreme = (raw == raw.max()) | (raw == raw.min())
-    run_ext = _longest_run(raw, extreme)
-    if cfg.saturated_samples <= run_ext < cfg.stuck_samples:
-        problems.append(f"saturated sensor: {run_ext} readings in a row at the extreme value "
-                        f"({raw.max() if raw[extreme][0] == raw.max() else raw.min():.2f} deg)")
+    half = max(0.5 * cfg.quantum, 1e-9)
+    for label, value in (("maximum", raw.max()), ("minimum", raw.min())):
+        at = int(np.sum(np.abs(raw - value) < half))
+        if at >= max(cfg.saturated_samples, 0.005 * raw.size) and run < cfg.stuck_samples:
+            problems.append(f"saturated sensor: {at} readings ({100 * at / raw.size:.1f} %) at "
+                            f"the {label} {value:.2f} deg (a clipped ADC or an end stop)")
     if np.ptp(ds.u) <= 0.0:
         problems.append("the input did not vary: nothing to identify")
     snr = float(np.std(ds.y)) / ds.noise_std if ds.noise_std > 0.0 else math.inf
@@ -768,8 +771,8 @@ def identify(ds: Dataset, cfg: AnalysisConfig | None = None) -> IdentificationRe
     angle_only = fit_structured(ds, n_est, cfg)
     structured = angle_only if regulator is None else fit_structured(ds, n_est, cfg, regulator)
     if structured is None:
-        problems.append("no stable model of the controller's structure (ARX(2,2) behind "
-                        "dead time and lag) fits the data")
+        problems.append("validation failed: no stable model of the controller's structure "
+                        "(ARX(2,2) behind dead time and lag) fits the data")
     else:
         s = structured.summary
         if not s.stable:

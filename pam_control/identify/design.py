@@ -219,8 +219,11 @@ class Experiment:
             self._start_ramp(self.record.t[-1] if self.record.t else 0.0, ABORTED, reason)
 
     def abort_now(self, reason: str) -> None:
-        """End at once, without a ramp: only when no samples arrive to ramp on (the valve
-        driver's watchdog then holds the safe state)."""
+        """End at once, without a ramp.
+
+        Only for when no samples arrive to ramp on: the valve driver's watchdog then holds
+        the safe state.
+        """
         if not self.finished:
             self.phase = ABORTED
             self.message = reason

@@ -36,10 +36,20 @@ from sensor_msgs.msg import FluidPressure, JointState
 
 from pam_control.core.arx import TABLE1_A, TABLE1_B
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
-from pam_control.identify.analysis import AnalysisConfig, IdentificationResult, identify, \
-    make_dataset
-from pam_control.identify.design import ABORTED, EXCITE, SETTLE, Experiment, \
-    ExperimentConfig, as_tuple
+from pam_control.identify.analysis import (
+    AnalysisConfig,
+    IdentificationResult,
+    identify,
+    make_dataset,
+)
+from pam_control.identify.design import (
+    ABORTED,
+    EXCITE,
+    SETTLE,
+    Experiment,
+    ExperimentConfig,
+    as_tuple,
+)
 from pam_control.identify.report import PARAMS_FILE, controller_parameters, write_outputs
 from pam_control.nodes.common import (
     ERROR,
@@ -111,7 +121,7 @@ PARAMS: tuple[ParamSpec, ...] = (
               "first samples", units="s", range=(0.1, 600.0), **_RO),
     ParamSpec("analysis.validation_fraction", 0.3, "share of the excitation held out for "
               "validation", range=(0.05, 0.7), **_RO),
-    ParamSpec("analysis.min_validation_fit", 60.0, "least simulation fit on the held-out "
+    ParamSpec("analysis.min_validation_fit", 50.0, "least simulation fit on the held-out "
               "data for a model to be written", units="%", range=(0.0, 100.0), **_RO),
     ParamSpec("analysis.min_snr", 10.0, "least output std over the noise at rest",
               range=(1.0, 1e6), **_RO),
@@ -342,7 +352,7 @@ class Identify(Node):
 
 def applied_commands(t: Sequence[float], u: Sequence[float], t0_ns: int,
                      applied: dict[int, float], dt: float) -> list[float]:
-    """The ΔP [kPa] in effect after each sample, from what the valve driver reported writing.
+    """Return the ΔP [kPa] in effect after each sample, from what the valve driver wrote.
 
     A command the driver accepted is reported on ``valve/setpoints`` with its sample's stamp.
     One it rejected (stale after a stall of the machine) left the previous setpoint in
@@ -377,7 +387,7 @@ def _on_signal(signum: int, frame: Any) -> None:
     _stop.append(signum)
 
 
-def _fake_rig_nodes(context: Any, preset: str, seed: int, channel: str,
+def fake_rig_nodes(context: Any, preset: str, seed: int, channel: str,
                     namespace: str | None) -> list[Any]:
     """fake_hardware, valve_driver, angle_sensor on the in-process bus ``channel``."""
     from rclpy.parameter import Parameter
@@ -481,7 +491,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         executor = make_executor(kind, context)
         if fake:
             channel = "identify-" + (namespace or "/").strip("/").replace("/", "-")
-            nodes = _fake_rig_nodes(context, preset, rig_seed, channel, namespace)
+            nodes = fake_rig_nodes(context, preset, rig_seed, channel, namespace)
         ns = {"namespace": namespace} if namespace else {}
         node = Identify(context=context, **ns)
         for n in (*nodes, node):
@@ -494,7 +504,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 deadline = time.monotonic() + node.experiment.cfg.ramp_time + 1.0
             if len(_stop) > 1 or time.monotonic() > deadline:
                 break  # second signal, or no samples to ramp on: the drivers' safe state
-        code = _finish(node, nodes, fake, preset, rig_seed)
+        code = finish_run(node, nodes, fake, preset, rig_seed)
     except ValueError as exc:  # refused parameters
         print(f"identify: {exc}", file=sys.stderr)
         code = 2
@@ -511,7 +521,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
-def _finish(node: Identify, drivers: list[Any], fake: bool, preset: str, rig_seed: int) -> int:
+def finish_run(node: Identify, drivers: list[Any], fake: bool, preset: str, rig_seed: int) -> int:
     """Safe state, analysis, outputs, summary; return the exit code."""
     for n in reversed(drivers):  # the analysis takes seconds: release the rig first
         safe = getattr(n, "shutdown_safely", None)

@@ -1,0 +1,151 @@
+"""identify through the real graph (rclpy, DDS, the unchanged drivers, the fake rig, real time).
+
+The executable runs as a child process (``identify --preset NAME``: fake_hardware,
+valve_driver, angle_sensor and identify composed in it, as on a rig). Each identification
+test costs about 20 s of excitation + ~8 s of start-up and analysis; the durations are
+printed (``-s``) so their cost is visible. The envelope test runs in-process (a few s).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from pam_test_utils import spin_until
+
+from pam_control.core.units import P0_PA
+from pam_control.rig.presets import load_preset
+
+EXCITATION_S = 20.0
+TABLE1 = {"a1": (-1.9345, 9.2e-3), "a2": (0.9765, 12.8e-3), "b1": (0.0126, 1.3e-3),
+          "b2": (0.0124, 4.9e-3)}
+
+
+def _run_identify(processes: Any, tmp_path: Path, preset: str) -> tuple[int, dict[str, Any]]:
+    out = tmp_path / preset
+    started = time.monotonic()
+    child = processes.start("pam_control.nodes.identify", [
+        "--preset", preset, "--namespace", f"/ident_{preset}", "--ros-args",
+        "-p", f"experiment.duration:={EXCITATION_S}", "-p", f"output.dir:={out}"],
+        name=f"identify-{preset}")
+    try:
+        code = child.popen.wait(timeout=EXCITATION_S + 90.0)
+    except Exception:  # noqa: BLE001 - report the child's output on a hang
+        pytest.fail(f"identify did not finish:\n{child.output()[-3000:]}")
+    elapsed = time.monotonic() - started
+    result_file = out / "result.json"
+    assert result_file.is_file(), child.output()[-3000:]
+    result = json.loads(result_file.read_text())
+    result["_output"] = child.output()
+    print(f"\n[cost] identify --preset {preset}: {elapsed:.1f} s wall "
+          f"({EXCITATION_S:g} s excitation, analysis {result.get('analysis_s', 0):.1f} s); "
+          f"dead time {1e3 * result.get('dead_time', float('nan')):.2f} ms, lag "
+          f"{1e3 * result.get('lag_tau', float('nan')):.2f} ms, a {result.get('a')}, "
+          f"b {result.get('b')}, fit {result.get('validation_fit', float('nan')):.1f} %",
+          file=sys.stderr)
+    return code, result
+
+
+def test_identify_paper_rig_through_the_graph_gives_table1(processes: Any,
+                                                            tmp_path: Path) -> None:
+    """On `paper` the written a1, a2, b1, b2 lie in Table 1's intervals; dead time 0 ± 5 ms."""
+    code, result = _run_identify(processes, tmp_path, "paper")
+    assert code == 0 and result["ok"], (result.get("problems"), result["_output"][-2000:])
+    got = dict(zip(("a1", "a2", "b1", "b2"), (*result["a"], *result["b"]), strict=True))
+    for key, (value, half) in TABLE1.items():
+        assert abs(got[key] - value) <= half, f"{key} = {got[key]:.5f} outside Table 1"
+    assert abs(result["dead_time"]) <= 0.005
+    params = yaml.safe_load(Path(result["params_file"]).read_text())
+    assert params["/**"]["ros__parameters"]["model"]["a"] == pytest.approx(result["a"],
+                                                                           rel=1e-6)
+
+
+@pytest.mark.parametrize("preset", ["realistic", "slow"])
+def test_identify_slow_regulators_through_the_graph(processes: Any, tmp_path: Path,
+                                                    preset: str) -> None:
+    """Dead time and lag within 20 % (or ±5 ms) of the preset's true values."""
+    rig = load_preset(preset)
+    code, result = _run_identify(processes, tmp_path, preset)
+    assert code == 0 and result["ok"], (result.get("problems"), result["_output"][-2000:])
+    assert abs(result["dead_time"] - rig.valve_dead_time) <= max(
+        0.2 * rig.valve_dead_time, 0.005), result["dead_time"]
+    assert abs(result["lag_tau"] - rig.valve_tau) <= max(0.2 * rig.valve_tau, 0.005), \
+        result["lag_tau"]
+
+
+def test_envelope_exit_ends_with_valves_safe_and_no_parameter_file(
+        ros_context: Any, tmp_path: Path) -> None:
+    """A 1 deg envelope: the experiment ends (ramp to dP = 0), says why, writes no model."""
+    from rclpy.parameter import Parameter
+
+    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.identify import Identify, fake_rig_nodes, finish_run
+
+    started = time.monotonic()
+    stale = tmp_path / "afsmc_controller_identified.yaml"
+    stale.write_text("from an earlier run")
+    executor = make_executor("events", ros_context)
+    drivers = fake_rig_nodes(ros_context, "paper", 0, "identify-envelope", "/ident_env")
+    node = Identify(context=ros_context, namespace="/ident_env", parameter_overrides=[
+        Parameter("experiment.envelope", value=np.deg2rad(1.0)),
+        Parameter("experiment.settle_time", value=0.5),
+        Parameter("output.dir", value=str(tmp_path))])
+    try:
+        for n in (*drivers, node):
+            executor.add_node(n)
+        assert spin_until(executor, lambda: node.finished, 30.0), node.experiment.phase
+        exp = node.experiment
+        assert exp.phase == "aborted"
+        assert "left the envelope +/-1 deg" in exp.message and "ramped to 0" in exp.message
+        u = np.asarray(exp.record.u)
+        ramp = u[np.asarray(exp.record.phase) == "ramp"]
+        assert ramp.size >= 0.4 / 0.005 and ramp[-1] == 0.0
+        assert np.max(np.abs(np.diff(ramp))) <= abs(ramp[0]) * 0.005 / 0.5 * 1.05 + 1e-9
+        rig = drivers[0].rig
+        assert spin_until(executor, lambda: (rig.true_state()["p1_target"],
+                                             rig.true_state()["p2_target"]) == (P0_PA, P0_PA),
+                          2.0), rig.true_state()  # dP = 0 reached by the ramp
+        code = finish_run(node, drivers, True, "paper", 0)
+    finally:
+        for n in (*reversed(drivers), node):
+            executor.remove_node(n)
+            getattr(n, "shutdown_safely", lambda: None)()
+            n.destroy_node()
+        executor.shutdown()
+    assert code == 1
+    assert not stale.exists()
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["ok"] is False and "left the envelope" in result["problems"][0]
+    assert "ABORTED" in (tmp_path / "report.md").read_text()
+    print(f"\n[cost] envelope exit: {time.monotonic() - started:.1f} s wall", file=sys.stderr)
+
+
+def test_identified_file_loads_into_afsmc_controller(ros_context: Any, tmp_path: Path) -> None:
+    """The parameter file is accepted by afsmc_controller's --params-file unchanged."""
+    from pam_control.identify.analysis import identify
+    from pam_control.identify.design import Experiment, ExperimentConfig
+    from pam_control.identify.offline import dataset_of, quantum_deg, run_experiment
+    from pam_control.identify.report import write_outputs
+    from pam_control.nodes.afsmc_controller import AfsmcController
+    from pam_control.rig.physics import RigModel
+
+    model = RigModel(load_preset("paper"), seed=2)
+    exp = run_experiment(Experiment(ExperimentConfig(duration=10.0)), model, latency=3e-4)
+    result = identify(dataset_of(exp, quantum_deg(model)))
+    path = write_outputs(result, tmp_path)["params"]
+    node = AfsmcController(context=ros_context,
+                           cli_args=["--ros-args", "--params-file", str(path)])
+    try:
+        assert node.get_parameter("model.a").value == pytest.approx(list(result.structured.a),
+                                                                     rel=1e-6)
+        assert node.get_parameter("model.b").value == pytest.approx(list(result.structured.b),
+                                                                     rel=1e-6)
+    finally:
+        getattr(node, "shutdown_safely", lambda: None)()
+        node.destroy_node()

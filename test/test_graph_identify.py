@@ -103,10 +103,13 @@ def test_envelope_exit_ends_with_valves_safe_and_no_parameter_file(
         exp = node.experiment
         assert exp.phase == "aborted"
         assert "left the envelope +/-1 deg" in exp.message and "ramped to 0" in exp.message
-        u = np.asarray(exp.record.u)
-        ramp = u[np.asarray(exp.record.phase) == "ramp"]
+        in_ramp = np.asarray(exp.record.phase) == "ramp"
+        ramp = np.asarray(exp.record.u)[in_ramp]
+        t = np.asarray(exp.record.t)[in_ramp]
         assert ramp.size >= 0.4 / 0.005 and ramp[-1] == 0.0
-        assert np.max(np.abs(np.diff(ramp))) <= abs(ramp[0]) * 0.005 / 0.5 * 1.05 + 1e-9
+        # a ramp in time: |d(dP)/dt| <= |dP at the exit| / ramp_time, whatever the jitter
+        rate = np.abs(np.diff(ramp)) / np.diff(t)
+        assert np.max(rate) <= abs(ramp[0]) / 0.5 * 1.01 + 1e-9
         rig = drivers[0].rig
         assert spin_until(executor, lambda: (rig.true_state()["p1_target"],
                                              rig.true_state()["p2_target"]) == (P0_PA, P0_PA),
@@ -149,3 +152,32 @@ def test_identified_file_loads_into_afsmc_controller(ros_context: Any, tmp_path:
     finally:
         getattr(node, "shutdown_safely", lambda: None)()
         node.destroy_node()
+
+
+def test_ctrl_c_ramps_out_and_writes_no_parameter_file(processes: Any, tmp_path: Path) -> None:
+    """SIGINT during the excitation: dP ramps to 0, the run is reported aborted, exit 1."""
+    import signal
+
+    from pam_test_utils import wait_until
+
+    started = time.monotonic()
+    child = processes.start("pam_control.nodes.identify", [
+        "--preset", "paper", "--namespace", "/ident_sigint", "--ros-args",
+        "-p", f"output.dir:={tmp_path}"], name="identify-sigint")
+    assert wait_until(lambda: "excitation:" in child.output(), 30.0), child.output()
+    child.signal(signal.SIGINT)
+    assert child.popen.wait(timeout=20.0) == 1, child.output()
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["phase"] == "aborted" and "stopped by signal 2" in result["message"]
+    assert not (tmp_path / "afsmc_controller_identified.yaml").exists()
+    print(f"\n[cost] Ctrl-C: {time.monotonic() - started:.1f} s wall", file=sys.stderr)
+
+
+def test_without_drivers_nothing_is_excited(processes: Any, tmp_path: Path) -> None:
+    """No valve driver on the graph: a clear start-up error (exit 2), no experiment."""
+    child = processes.start("pam_control.nodes.identify", [
+        "--namespace", "/ident_alone", "--ros-args", "-p", "experiment.start_timeout:=1.0",
+        "-p", f"output.dir:={tmp_path}"], name="identify-alone")
+    assert child.popen.wait(timeout=30.0) == 2, child.output()
+    assert "no valve driver on pressure_command" in child.output()
+    assert not (tmp_path / "afsmc_controller_identified.yaml").exists()

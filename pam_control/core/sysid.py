@@ -343,9 +343,11 @@ def fit_percent(y: Sequence[float] | np.ndarray, y_hat: Sequence[float] | np.nda
     if not np.all(np.isfinite(yh)):
         return -math.inf
     den = float(np.linalg.norm(yv - yv.mean()))
-    if den == 0.0:
+    with np.errstate(over="ignore", invalid="ignore"):
+        num = float(np.linalg.norm(yv - yh))
+    if den == 0.0 or not math.isfinite(num):
         return -math.inf
-    return 100.0 * (1.0 - float(np.linalg.norm(yv - yh)) / den)
+    return 100.0 * (1.0 - num / den)
 
 
 @dataclass(frozen=True)

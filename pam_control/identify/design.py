@@ -7,7 +7,9 @@ Phases
 ------
 ``settle``
     ΔP ramps from 0 to the operating point :math:`u_0` over ``ramp_time`` and is held for
-    ``settle_time``: the resting angle :math:`y_0` and the sensor noise are measured.
+    ``settle_time``, longer (up to 6 s more) while the angle still moves (std over the last
+    0.5 s > 0.2 deg: a load swinging after its sag); the resting angle :math:`y_0` and the
+    sensor noise are measured over the last 0.5 s.
 ``excite``
     :math:`u_k = u_0 + A\,s_k` with :math:`s_k` a maximum-length PRBS of ±1 (bit held
     ``prbs_hold`` samples). The amplitude :math:`A` is designed at the end of ``settle`` so
@@ -50,6 +52,12 @@ PILOT_PEAK_FACTOR: float = 1.5
 PILOT_MAX_GAIN: float = 3.0
 """Largest increase of the amplitude by the pilot correction (friction, backlash make the
 response grow faster than the amplitude)."""
+REST_WINDOW: float = 0.5
+"""Window [s] at the end of ``settle`` that gives the rest angle and the noise."""
+REST_STD: float = 0.2
+"""The joint is at rest when the angle's std over REST_WINDOW is below this [deg]."""
+MAX_EXTRA_SETTLE: float = 6.0
+"""Longest extension of ``settle`` while the joint is not at rest [s]."""
 MAX_DURATION: float = 60.0
 """Longest excitation [s] (the issue's "around a minute of data at most")."""
 
@@ -198,6 +206,7 @@ class Experiment:
         """Resting angle measured during settle [deg]."""
         self._t0 = math.nan  # stamp of the first sample
         self._t_excite = math.nan  # stamp of the first excitation sample
+        self._rest_start = math.inf  # stamp where the rest window (y0, noise) begins
         self._ramp: tuple[float, float, float] | None = None  # (t_start, u_start, duration)
         self._end_phase = DONE
         self._u = 0.0
@@ -287,9 +296,16 @@ class Experiment:
             return cfg.operating_point * elapsed / cfg.ramp_time
         if elapsed < cfg.ramp_time + cfg.settle_time:
             return cfg.operating_point
-        # end of settle: measure the rest angle, design the amplitude, start the excitation
+        # at rest? the last REST_WINDOW of samples (a loaded joint may still swing after
+        # its sag when the experiment starts); wait up to MAX_EXTRA_SETTLE for it
+        start = max(t - REST_WINDOW, self._t0 + cfg.ramp_time)
         rest = [yy for tt, yy in zip(self.record.t, self.record.y, strict=True)
-                if tt - self._t0 >= cfg.ramp_time]
+                if tt >= start]
+        moving = len(rest) > 1 and float(np.std(rest)) > REST_STD
+        if moving and elapsed < cfg.ramp_time + cfg.settle_time + MAX_EXTRA_SETTLE:
+            return cfg.operating_point
+        # end of settle: measure the rest angle, design the amplitude, start the excitation
+        self._rest_start = start
         self.y0 = float(np.mean(rest)) if rest else y
         try:
             self.amplitude = design_amplitude(cfg, cfg.envelope - abs(self.y0), self._s)
@@ -329,11 +345,10 @@ class Experiment:
         return slice(idx[0], idx[-1] + 1) if idx else slice(0, 0)
 
     def settle_values(self) -> np.ndarray:
-        """Angles [deg] measured at rest at the operating point (end of ``settle``)."""
-        cfg = self.cfg
+        """Return the angles [deg] measured at rest (the last window of ``settle``)."""
         rec = self.record
         return np.array([y for t, y, p in zip(rec.t, rec.y, rec.phase, strict=True)
-                         if p == SETTLE and t - self._t0 >= cfg.ramp_time])
+                         if p == SETTLE and t >= self._rest_start])
 
 
 def as_tuple(values: Sequence[float]) -> tuple[float, ...]:

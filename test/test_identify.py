@@ -303,3 +303,19 @@ def test_amplitude_is_designed_for_the_envelope() -> None:
         ExperimentConfig(duration=90.0)
     with pytest.raises(ValueError, match="finite"):
         Experiment(ExperimentConfig()).step(0.0, math.nan)
+
+
+def test_offline_command_line_writes_the_same_outputs(tmp_path) -> None:
+    """``identify --offline``: the experiment and analysis without ROS, same files."""
+    from pam_control.nodes.identify import main
+
+    out = tmp_path / "paper"
+    assert main(["--offline", "--preset", "paper", "--ros-args", "-p",
+                 "experiment.duration:=10", "-p", f"output.dir:={out}"]) == 0
+    assert (out / PARAMS_FILE).is_file() and (out / "report.md").is_file()
+    tiny = tmp_path / "tiny"
+    assert main(["--offline", "--preset", "paper", "--ros-args", "-p",
+                 "experiment.envelope:=0.01", "-p", f"output.dir:={tiny}"]) == 1
+    assert not (tiny / PARAMS_FILE).exists()
+    assert main(["--offline", "--ros-args", "-p", "experiment.duration:=600.0"]) == 2
+    assert main(["--offline", "--ros-args", "-p", "experiment.durration:=6.0"]) == 2

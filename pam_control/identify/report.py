@@ -30,6 +30,7 @@ from pam_control.identify.analysis import IdentificationResult, lag_filter
 CONTROLLER_NODE = "afsmc_controller"
 PARAMS_FILE = "afsmc_controller_identified.yaml"
 REPORT_FILE = "report.md"
+RESULT_FILE = "result.json"
 FIGURES = ("data.png", "validation.png", "step.png")
 
 
@@ -316,11 +317,103 @@ def write_outputs(result: IdentificationResult, out_dir: str | os.PathLike[str],
     return {"report": report, "figures": figures, "params": written}
 
 
+def result_summary(result: IdentificationResult) -> dict[str, Any]:
+    """Return the numbers of ``result`` as a JSON-able dict (``result.json``)."""
+    out: dict[str, Any] = {"ok": result.ok, "problems": list(result.problems),
+                           "warnings": list(result.warnings)}
+    s = result.structured
+    if s is not None:
+        out["fitted"] = {k: v.value for k, v in s.summary.params.items()}
+        out["fitted_2sigma"] = {k: [v.low, v.high] for k, v in s.summary.params.items()}
+        out["a"] = list(s.a)
+        out["b"] = list(s.b)
+        out["dead_time"] = s.dead_time
+        out["lag_tau"] = s.lag_tau
+        out["validation_fit"] = s.summary.validation_fit
+        out["dc_gain"] = s.summary.dc_gain.value
+    if result.regulator is not None:
+        r = result.regulator
+        out["regulator"] = {"dead_time": r.dead_time, "lag_tau": r.lag_tau, "gain": r.gain,
+                            "validation_fit": r.validation_fit}
+    if result.arx is not None:
+        f = result.arx.fit
+        out["arx"] = {"na": len(f.a), "nb": len(f.b), "nk": f.nk,
+                      "validation_fit": result.arx.validation_fit}
+    out["cross_check"] = result.cross_check
+    if result.ok:
+        out["controller_parameters"] = controller_parameters(result)
+    return out
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """Return a few lines for the terminal."""
+    lines = [f"identify ({summary['rig']}): {'OK' if summary['ok'] else 'REJECTED'}"]
+    for p in summary.get("problems", []):
+        lines.append(f"  problem: {p}")
+    if "a" in summary:
+        lines.append(f"  model.a {np.round(summary['a'], 5).tolist()}  model.b "
+                     f"{np.round(summary['b'], 5).tolist()}")
+        lines.append(f"  dead time {1e3 * summary['dead_time']:.2f} ms, lag "
+                     f"{1e3 * summary['lag_tau']:.2f} ms, validation fit "
+                     f"{summary['validation_fit']:.1f} %")
+    lines.append(f"  report {summary.get('report')}")
+    lines.append(f"  parameter file {summary.get('params_file') or '(none: rejected)'}")
+    return "\n".join(lines)
+
+
+def finish(experiment: Any, result: IdentificationResult | None,
+           out_dir: str | os.PathLike[str], params_path: str | os.PathLike[str] | None,
+           rig: str, extra: dict[str, Any] | None = None) -> int:
+    """Write every output of one run and print the summary; return the exit code.
+
+    0: parameter file written; 1: experiment aborted (envelope, Ctrl-C, sensor stopped) or
+    result rejected — then no parameter file exists at the target path afterwards.
+    ``experiment`` is the :class:`~pam_control.identify.design.Experiment` that ran.
+    """
+    import json
+    import sys
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    target = Path(params_path) if params_path else out / PARAMS_FILE
+    exp = experiment
+    summary: dict[str, Any] = {
+        "phase": exp.phase, "message": exp.message, "rig": rig,
+        "amplitude_kpa": exp.amplitude, "pilot_amplitude_kpa": exp.pilot_amplitude,
+        "samples": len(exp.record.t), **(extra or {})}
+    if exp.phase == "aborted" or result is None:
+        # an aborted experiment never writes a model, even if its data would fit
+        if target.exists():
+            target.unlink()
+        reason = exp.message if exp.phase == "aborted" else "no excitation data recorded"
+        summary.update(ok=False, problems=[reason], report=str(out / REPORT_FILE))
+        (out / RESULT_FILE).write_text(json.dumps(summary, indent=2))
+        (out / REPORT_FILE).write_text(
+            f"# Identification: {rig}\n\nVerdict: **ABORTED**: no parameter file written."
+            f"\n\n* {reason}\n")
+        print(f"identify: ABORTED: {reason}", file=sys.stderr)
+        return 1
+    context = {"rig": rig, "excitation": f"PRBS order {exp.cfg.prbs_order}, hold "
+               f"{exp.cfg.prbs_hold}, +/-{exp.amplitude:.2f} kPa (pilot "
+               f"{exp.pilot_amplitude:.2f} kPa), {exp.cfg.duration:g} s",
+               "envelope": f"+/-{exp.cfg.envelope:.1f} deg", "seed": exp.cfg.seed}
+    files = write_outputs(result, out, params_path=target, context=context, source=rig)
+    summary.update(result_summary(result))
+    summary["report"] = str(files["report"])
+    summary["params_file"] = str(files["params"]) if files["params"] else None
+    (out / RESULT_FILE).write_text(json.dumps(summary, indent=2))
+    print(format_summary(summary))
+    return 0 if result.ok else 1
+
+
 __all__ = [
     "CONTROLLER_NODE",
     "PARAMS_FILE",
     "controller_parameters",
+    "finish",
+    "format_summary",
     "parameter_file_text",
+    "result_summary",
     "report_markdown",
     "robustness_section",
     "write_figures",

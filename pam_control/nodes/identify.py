@@ -21,7 +21,6 @@ against whatever drivers are on the graph (a real CAN bus). Exit code 0: model w
 
 from __future__ import annotations
 
-import json
 import math
 import signal
 import sys
@@ -50,7 +49,7 @@ from pam_control.identify.design import (
     ExperimentConfig,
     as_tuple,
 )
-from pam_control.identify.report import PARAMS_FILE, controller_parameters, write_outputs
+from pam_control.identify.report import PARAMS_FILE, finish
 from pam_control.nodes.common import (
     ERROR,
     OK,
@@ -70,7 +69,8 @@ SUPERVISION_PERIOD = 0.05
 """Period [s] of the check that samples keep arriving."""
 SAMPLE_GAP_LIMIT = 0.2
 """No joint_states for this long [s] while running ends the experiment."""
-RESULT_FILE = "result.json"
+OFFLINE_LATENCY = 3e-4
+"""Sample -> valve latency [s] of ``--offline`` runs (the composed graph's typical value)."""
 
 
 def _coefficients(name: str) -> Any:
@@ -424,18 +424,110 @@ def _destroy(node: Any) -> None:
 
 def _usage() -> str:
     return (
-        "usage: identify [--fake-rig] [--preset NAME] [--rig-seed N] [--namespace NS] "
+        "usage: identify [--fake-rig | --offline] [--preset NAME] [--rig-seed N] "
+        "[--namespace NS] "
         "[--executor events|single] [--ros-args ...]\n\n" + DESCRIPTION + "\n\n"
         "  --fake-rig          also start fake_hardware, valve_driver and angle_sensor in this\n"
         "                      process (in-process CAN bus); default: only this node, against\n"
         "                      the drivers on the graph (real CAN)\n"
         "  --preset NAME       rig preset of the fake rig (implies --fake-rig; default paper)\n"
         "  --rig-seed N        noise seed of the fake rig (default 0)\n"
+        "  --offline           no ROS: the same experiment and analysis on the rig model in\n"
+        "                      simulated time (0.3 ms latency); -p / --params-file apply\n"
         "  --namespace NS      namespace of the nodes started here (default: ROS args, /pam\n"
         "                      with --fake-rig)\n\n"
         "Exit code 0: model written; 1: experiment or model rejected; 2: start-up error.\n\n"
         "Parameters (-p name:=value after --ros-args, or --params-file):\n"
         + describe_specs(PARAMS))
+
+
+def offline_parameters(ros_args: Sequence[str]) -> dict[str, Any]:
+    """Return the parameters of an ``--offline`` run: defaults, ``--params-file``, ``-p``.
+
+    Raises
+    ------
+    ValueError
+        An unknown parameter, a wrong type or a value its ParamSpec refuses.
+    """
+    import yaml
+
+    specs = {spec.name: spec for spec in PARAMS}
+    values = {name: spec.default for name, spec in specs.items()}
+    given: dict[str, Any] = {}
+    args = list(ros_args)
+    i = 0
+    while i < len(args):
+        if args[i] in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
+            key, text = args[i + 1].split(":=", 1)
+            given[key] = yaml.safe_load(text)
+            i += 2
+        elif args[i] == "--params-file" and i + 1 < len(args):
+            doc = yaml.safe_load(Path(args[i + 1]).read_text()) or {}
+            for section in ("/**", "identify", "/identify", "/**/identify"):
+                tree = (doc.get(section) or {}).get("ros__parameters", {})
+                given.update(_flatten(tree))
+            i += 2
+        else:
+            i += 1
+    for key, value in given.items():
+        if key not in specs:
+            raise ValueError(f"unknown parameter {key!r}")
+        default = specs[key].default
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(default, list):
+            value = [float(v) for v in value]
+        if type(value) is not type(default):
+            raise ValueError(f"{key} must be of type {type(default).__name__}, got {value!r}")
+        reason = specs[key].validate(value)
+        if reason:
+            raise ValueError(reason)
+        values[key] = value
+    reason = _cross_check(values)
+    if reason:
+        raise ValueError(reason)
+    return values
+
+
+def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def run_offline(preset: str, rig_seed: int, ros_args: Sequence[str]) -> int:
+    """``identify --offline``: the same experiment and analysis on the rig model, no ROS.
+
+    Simulated time, the command applied 0.3 ms after the sample (the graph's typical
+    latency), the valve module's pressure sensors read at every sample.
+    """
+    from pam_control.identify.offline import dataset_of, quantum_deg, run_experiment
+    from pam_control.rig.physics import RigModel
+    from pam_control.rig.presets import load_preset
+
+    try:
+        values = offline_parameters(ros_args)
+        model = RigModel(load_preset(preset), seed=rig_seed)
+    except (ValueError, OSError) as exc:
+        print(f"identify: {exc}", file=sys.stderr)
+        return 2
+    pressures: list[tuple[float, float]] = []
+    exp = run_experiment(Experiment(experiment_config(values)), model,
+                         latency=OFFLINE_LATENCY, pressures=pressures)
+    started = time.monotonic()
+    result = None
+    if exp.phase != ABORTED:
+        quantum = quantum_deg(model)
+        result = identify(dataset_of(exp, quantum, pressures),
+                          analysis_config(values, quantum))
+    extra = {"pressures": len(pressures), "analysis_s": time.monotonic() - started,
+             "latency_s": OFFLINE_LATENCY}
+    return finish(exp, result, values["output.dir"], values["output.params_file"] or None,
+                  f"offline rig model {preset} (seed {rig_seed})", extra)
 
 
 def _pop(args: list[str], name: str, default: str | None) -> str | None:
@@ -465,6 +557,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "-h" in args[:end] or "--help" in args[:end]:
         print(_usage())
         return 0
+    offline = "--offline" in args[:end]
+    if offline:
+        args.remove("--offline")
     fake = "--fake-rig" in args[:end]
     if fake:
         args.remove("--fake-rig")
@@ -478,6 +573,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:
         print(f"identify: unknown arguments {unknown}\n\n{_usage()}", file=sys.stderr)
         return 2
+    if offline:
+        return run_offline(preset, rig_seed, args[args.index("--ros-args") + 1:]
+                           if "--ros-args" in args else [])
     context = Context()
     rclpy.init(args=["identify", *args], context=context,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -521,19 +619,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
-def finish_run(node: Identify, drivers: list[Any], fake: bool, preset: str, rig_seed: int) -> int:
-    """Safe state, analysis, outputs, summary; return the exit code."""
+def finish_run(node: Identify, drivers: list[Any], fake: bool, preset: str,
+               rig_seed: int) -> int:
+    """Safe state, analysis, outputs, summary; return the exit code (0 written, 1, 2)."""
     for n in reversed(drivers):  # the analysis takes seconds: release the rig first
         safe = getattr(n, "shutdown_safely", None)
         if safe is not None:
             safe()
-    exp = node.experiment
     if node.start_error:
         print(f"identify: {node.start_error}", file=sys.stderr)
         return 2
     params = node.params
-    out_dir = Path(params["output.dir"])
-    target = Path(params["output.params_file"] or out_dir / PARAMS_FILE)
     quantum = 0.0
     if fake:
         from pam_control.rig.presets import load_preset
@@ -541,84 +637,12 @@ def finish_run(node: Identify, drivers: list[Any], fake: bool, preset: str, rig_
         quantum = load_preset(preset).rad_per_count * DEG_PER_RAD
     started = time.monotonic()
     result = node.analyse(quantum)
-    summary: dict[str, Any] = {
-        "phase": exp.phase, "message": exp.message, "rig": f"fake rig {preset}" if fake
-        else "graph (real drivers)", "amplitude_kpa": exp.amplitude,
-        "pilot_amplitude_kpa": exp.pilot_amplitude, "samples": len(exp.record.t),
-        "commands_not_applied": node.commands_not_applied, "setpoints_reported": len(node.applied),
-        "pressures": len(node.pressures)}
-    if exp.phase == ABORTED:
-        # an aborted experiment never writes a model, even if its data would fit
-        if target.exists():
-            target.unlink()
-        out_dir.mkdir(parents=True, exist_ok=True)
-        summary.update(ok=False, problems=[exp.message])
-        (out_dir / RESULT_FILE).write_text(json.dumps(summary, indent=2))
-        (out_dir / "report.md").write_text(
-            f"# Identification: {summary['rig']}\n\nVerdict: **ABORTED**: no parameter file "
-            f"written.\n\n* {exp.message}\n")
-        print(f"identify: ABORTED: {exp.message}", file=sys.stderr)
-        return 1
-    if result is None:
-        summary.update(ok=False, problems=["no excitation data recorded"])
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / RESULT_FILE).write_text(json.dumps(summary, indent=2))
-        print("identify: no excitation data recorded", file=sys.stderr)
-        return 1
-    context = {"rig": summary["rig"], "excitation": f"PRBS order "
-               f"{exp.cfg.prbs_order}, hold {exp.cfg.prbs_hold}, +/-{exp.amplitude:.2f} kPa "
-               f"(pilot {exp.pilot_amplitude:.2f} kPa), {exp.cfg.duration:g} s",
-               "envelope": f"+/-{exp.cfg.envelope:.1f} deg", "seed": exp.cfg.seed}
-    files = write_outputs(result, out_dir, params_path=target, context=context,
-                          source=summary["rig"])
-    summary.update(_result_summary(result))
-    summary["analysis_s"] = time.monotonic() - started
-    summary["params_file"] = str(files["params"]) if files["params"] else None
-    (out_dir / RESULT_FILE).write_text(json.dumps(summary, indent=2))
-    print(_format(summary, files))
-    return 0 if result.ok else 1
-
-
-def _result_summary(result: IdentificationResult) -> dict[str, Any]:
-    out: dict[str, Any] = {"ok": result.ok, "problems": list(result.problems),
-                           "warnings": list(result.warnings)}
-    s = result.structured
-    if s is not None:
-        out["fitted"] = {k: v.value for k, v in s.summary.params.items()}
-        out["fitted_2sigma"] = {k: [v.low, v.high] for k, v in s.summary.params.items()}
-        out["a"] = list(s.a)
-        out["b"] = list(s.b)
-        out["dead_time"] = s.dead_time
-        out["lag_tau"] = s.lag_tau
-        out["validation_fit"] = s.summary.validation_fit
-        out["dc_gain"] = s.summary.dc_gain.value
-    if result.regulator is not None:
-        r = result.regulator
-        out["regulator"] = {"dead_time": r.dead_time, "lag_tau": r.lag_tau, "gain": r.gain,
-                            "validation_fit": r.validation_fit}
-    if result.arx is not None:
-        f = result.arx.fit
-        out["arx"] = {"na": len(f.a), "nb": len(f.b), "nk": f.nk,
-                      "validation_fit": result.arx.validation_fit}
-    out["cross_check"] = result.cross_check
-    if result.ok:
-        out["controller_parameters"] = controller_parameters(result)
-    return out
-
-
-def _format(summary: dict[str, Any], files: dict[str, Any]) -> str:
-    lines = [f"identify ({summary['rig']}): {'OK' if summary['ok'] else 'REJECTED'}"]
-    for p in summary.get("problems", []):
-        lines.append(f"  problem: {p}")
-    if "a" in summary:
-        lines.append(f"  model.a {np.round(summary['a'], 5).tolist()}  model.b "
-                     f"{np.round(summary['b'], 5).tolist()}")
-        lines.append(f"  dead time {1e3 * summary['dead_time']:.2f} ms, lag "
-                     f"{1e3 * summary['lag_tau']:.2f} ms, validation fit "
-                     f"{summary['validation_fit']:.1f} %")
-    lines.append(f"  report {files['report']}")
-    lines.append(f"  parameter file {files['params'] or '(none: rejected)'}")
-    return "\n".join(lines)
+    extra = {"commands_not_applied": node.commands_not_applied,
+             "setpoints_reported": len(node.applied), "pressures": len(node.pressures),
+             "analysis_s": time.monotonic() - started}
+    rig = f"fake rig {preset} (seed {rig_seed})" if fake else "graph (real drivers)"
+    return finish(node.experiment, result, params["output.dir"],
+                  params["output.params_file"] or None, rig, extra)
 
 
 if __name__ == "__main__":

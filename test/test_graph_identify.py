@@ -181,3 +181,34 @@ def test_without_drivers_nothing_is_excited(processes: Any, tmp_path: Path) -> N
     assert child.popen.wait(timeout=30.0) == 2, child.output()
     assert "no valve driver on pressure_command" in child.output()
     assert not (tmp_path / "afsmc_controller_identified.yaml").exists()
+
+
+def test_refuses_to_start_while_another_node_commands_the_valves(
+        ros_context: Any, tmp_path: Path) -> None:
+    """A second publisher on pressure_command (a running controller): no experiment."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure
+
+    from pam_control.nodes.common import QOS_CONTROL, make_executor
+    from pam_control.nodes.identify import Identify, fake_rig_nodes
+
+    executor = make_executor("events", ros_context)
+    drivers = fake_rig_nodes(ros_context, "paper", 0, "identify-two", "/ident_two")
+    other = rclpy.create_node("controller_stand_in", namespace="/ident_two",
+                              context=ros_context)
+    other.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
+    node = Identify(context=ros_context, namespace="/ident_two", parameter_overrides=[
+        Parameter("output.dir", value=str(tmp_path))])
+    try:
+        for n in (*drivers, other, node):
+            executor.add_node(n)
+        assert spin_until(executor, lambda: node.finished, 15.0)
+        assert "another node publishes pressure_command" in node.start_error
+        assert node.experiment.record.t == []  # nothing was commanded
+    finally:
+        for n in (*reversed(drivers), other, node):
+            executor.remove_node(n)
+            getattr(n, "shutdown_safely", lambda: None)()
+            n.destroy_node()
+        executor.shutdown()

@@ -231,6 +231,12 @@ class Identify(Node):
         if not self._started:
             if self._pub.get_subscription_count() < 1:
                 return  # no valve driver yet: do not start an experiment nobody executes
+            if self.count_publishers("pressure_command") > 1:
+                self.start_error = (
+                    "another node publishes pressure_command (is afsmc_controller running?): "
+                    "stop it first, two commanders would fight over the valves")
+                self._diag.fault("start", self.start_error, ERROR)
+                return
             self._started = True
             self.get_logger().info(f"valve driver connected: starting ({exp.cfg.duration:g} s "
                                    f"of excitation, envelope +/-{exp.cfg.envelope:.1f} deg)")
@@ -298,6 +304,9 @@ class Identify(Node):
                     f"{self._pub.get_subscription_count()}): nothing was excited")
                 self._diag.fault("start", self.start_error, ERROR)
             return
+        if exp.phase in (SETTLE, EXCITE) and self.count_publishers("pressure_command") > 1:
+            self.request_stop("another node started publishing pressure_command: experiment "
+                              "ended, dP ramped to 0")
         if now - self._last_sample > SAMPLE_GAP_LIMIT and exp.phase in (SETTLE, EXCITE):
             exp.abort_now(f"joint_states stopped for {now - self._last_sample:.2f} s: "
                           "experiment ended (the valve driver's watchdog holds the safe state)")

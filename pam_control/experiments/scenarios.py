@@ -77,7 +77,7 @@ TUNED_CONTROLLERS: dict[str, str] = {
 }
 """Tuned variants (:mod:`pam_control.core.delay_comp`), name -> label; opt-in with
 ``--controllers``, reported in separate labelled rows, never in the paper's columns."""
-PRESETS: tuple[str, ...] = ("paper", "realistic")
+PRESETS: tuple[str, ...] = ("paper", "realistic", "slow")
 """Base rig presets; ``<preset>_load`` is the same rig with the 5 kg load."""
 
 # The paper's published numbers, measured on its real rig (Tables 3 and 4, RMSE in degrees).

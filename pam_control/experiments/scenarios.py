@@ -86,7 +86,7 @@ def tuned_controllers() -> dict[str, str]:
             **{m.name: m.label for m in REGISTRY if m.name not in CONTROLLERS}}
 
 
-PRESETS: tuple[str, ...] = ("paper", "realistic")
+PRESETS: tuple[str, ...] = ("paper", "realistic", "slow")
 """Base rig presets; ``<preset>_load`` is the same rig with the 5 kg load."""
 
 # The paper's published numbers, measured on its real rig (Tables 3 and 4, RMSE in degrees).

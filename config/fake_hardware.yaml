@@ -8,6 +8,7 @@
     initial_theta: 0.0            # [rad] read-only; start at rest here, P0/P0
     load_mass: -1.0               # [kg] runtime: sudden load (Fig. 9); -1 = the preset's load
     true_state_period: 0.005      # [s] read-only; ~/true_state period, 0 = off
+    valve_fallback_ramp: 25000.0  # [Pa/s] read-only; emulated valve module fallback ramp (0 = step)
     # CAN bus, read-only; must be identical in every CAN-side node on one bus
     # (msg_docs/can_protocol.md). interface: virtual | socketcan | pcan | kvaser | ...
     can:

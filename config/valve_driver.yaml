@@ -6,10 +6,20 @@
     p0: 200000.0                  # [Pa] P0 of Eq. 1: P1 = P0 + dP, P2 = P0 - dP
     p_min: 0.0                    # [Pa] lowest set pressure of each regulator
     p_max: 400000.0               # [Pa] highest set pressure of each regulator
-    max_command_age: 0.01         # [s] older (or further in the future) commands are rejected
-    command_timeout: 0.02         # [s] watchdog (4 periods): no accepted command -> safe state
+    # safety parameters (everything below but heartbeat_timeout/latency_window): they change
+    # only while the node is unconfigured (msg_docs/valve_driver.md)
+    max_command_age: 0.01         # [s] older commands are dropped (the watchdog handles silence)
+    max_command_lead: 0.002       # [s] commands stamped further in the future: refused + stop
+    command_timeout: 0.02         # [s] watchdog (4 periods): no accepted command -> hold
+    watchdog_hold: 0.1            # [s] hold the applied command, then the controlled stop
     safe_state: "p0"              # p0 (both at P0: centred, stiff) | vent (both at p_min: limp)
-    heartbeat_timeout: 0.35       # [s] valve module heartbeat consumer time
+    stop_max_speed: 30.0          # [deg/s] joint speed limit of a controlled stop
+    stop_dc_gain: 0.595           # [deg/kPa] joint static gain (stop rate = max_speed/(gain*1.25))
+    stop_blend_time: 0.15         # [s] S-curve blend (~ one natural period of the joint)
+    resume_tolerance: 1000.0      # [Pa] resume after a stop only this close to the applied dP
+    shutdown_ramp_max: 5.0        # [s] longest blocking stop ramp at shutdown
+    command_owner: ""             # node allowed to publish pressure_command ("" = first one)
+    heartbeat_timeout: 0.35       # [s] read-only; valve module heartbeat consumer time
     latency_window: 12000         # read-only; latency samples kept (60 s at 200 Hz)
     # CAN bus, read-only; must be identical in every CAN-side node on one bus
     # (msg_docs/can_protocol.md). interface: virtual | socketcan | pcan | kvaser | ...

@@ -73,8 +73,17 @@ from pam_control.canbus.codec import (
     encode_valve_status,
 )
 from pam_control.canbus.inproc import InProcessBus
+from pam_control.canbus.ramp import PressureRamp
 
-__all__ = ["AdcModuleEmulator", "DeviceHost", "Plant", "ValveModuleEmulator"]
+__all__ = ["AdcModuleEmulator", "DeviceHost", "FALLBACK_RAMP_PA_S", "Plant",
+           "ValveModuleEmulator"]
+
+FALLBACK_RAMP_PA_S = 25e3
+"""Default rate [Pa/s] of the valve module's linear fallback ramp: 25 kPa/s ≤
+``stop_rate(30 °/s, margin=LINEAR_MARGIN)`` = 25.2 kPa/s, so the joint stays under 30 °/s
+(derivation in :mod:`pam_control.canbus.ramp`)."""
+FALLBACK_UPDATE_S = 0.005
+"""Output update period [s] of the valve module while it ramps."""
 
 _log = logging.getLogger(__name__)
 _INF = math.inf
@@ -246,12 +255,15 @@ class ValveModuleEmulator(_ModuleEmulator):
       to ``plant.set_valve_setpoints(p1, p2, at=<frame time>)``.
     * TPDO1 on every SYNC (transmission type 1, operational only): measured outlet
       pressures ``plant.measured_pressures(at=<SYNC time>)`` + status byte.
-    * Safe output ``valve_safe_pa`` on both channels at boot, on leaving operational
-      (NMT stop / pre-operational / reset), when no RPDO arrived for
-      ``valve_rpdo_timeout_s`` while operational (deadline monitoring starts with the first
-      RPDO after NMT start, as CiA 301 RPDO event timers do; before it the outputs are
-      already safe), and when the emulator stops. A timeout sends EMCY 0x8250 (if
-      ``emcy_enabled``); the next valid RPDO clears it with EMCY 0x0000.
+    * Safe output ``valve_safe_pa`` on both channels: *ramped* (linear, at most
+      ``fallback_ramp_pa_s`` per channel, outputs updated every 5 ms, as a module with a
+      configured output ramp does) on leaving operational (NMT stop / pre-operational) and
+      when no RPDO arrived for ``valve_rpdo_timeout_s`` while operational (deadline
+      monitoring starts with the first RPDO after NMT start, as CiA 301 RPDO event timers
+      do; before it the outputs are already safe); *at once* at boot / NMT reset (power-on
+      state) and when the emulator stops. A valid RPDO during the ramp ends it (the master is
+      back). A timeout sends EMCY 0x8250 (if ``emcy_enabled``); the next valid RPDO clears it
+      with EMCY 0x0000.
 
     Parameters
     ----------
@@ -261,19 +273,29 @@ class ValveModuleEmulator(_ModuleEmulator):
         Object with ``set_valve_setpoints`` and ``measured_pressures`` (see :class:`Plant`).
     cfg
         Protocol configuration.
+    fallback_ramp_pa_s
+        Rate [Pa/s] of the fallback ramp to the safe output; 0 = step (a module without an
+        output ramp).
     """
 
     kind = "valve"
 
-    def __init__(self, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> None:
+    def __init__(self, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None,
+                 fallback_ramp_pa_s: float = FALLBACK_RAMP_PA_S) -> None:
         cfg = cfg if cfg is not None else CanConfig()
         super().__init__(bus, plant, cfg, cfg.valve_node_id)
+        if not fallback_ramp_pa_s >= 0.0:
+            raise ValueError(f"fallback_ramp_pa_s must be >= 0, got {fallback_ramp_pa_s}")
         self._set = _with_at(plant.set_valve_setpoints)
         self._meas = _with_at(plant.measured_pressures)
         self.setpoints: tuple[float, float] = (cfg.valve_safe_pa, cfg.valve_safe_pa)
         self.status = VALVE_STATUS_SAFE_OUTPUT
         self.timeouts = 0
+        self.fallback_ramp_pa_s = fallback_ramp_pa_s
+        self.ramp: PressureRamp | None = None
+        """The fallback ramp in progress (None when not ramping)."""
         self._deadline = _INF
+        self._next_ramp = _INF
 
     def _apply(self, p1: float, p2: float, at: float) -> None:
         self.setpoints = (p1, p2)
@@ -282,18 +304,42 @@ class ValveModuleEmulator(_ModuleEmulator):
         except Exception as exc:  # noqa: BLE001 - a plant fault must not kill the bus thread
             self._fault("set_valve_setpoints", exc)
 
-    def _apply_safe(self, now: float) -> None:
+    def _apply_safe(self, now: float, ramp: bool = True) -> None:
         self._deadline = _INF
         self.status = (self.status & VALVE_STATUS_RPDO_TIMEOUT) | VALVE_STATUS_SAFE_OUTPUT
+        safe = (self.cfg.valve_safe_pa, self.cfg.valve_safe_pa)
+        if ramp and self.fallback_ramp_pa_s > 0.0 and self.setpoints != safe:
+            if self.ramp is None:
+                self.ramp = PressureRamp(self.setpoints, safe, now, self.fallback_ramp_pa_s)
+                self._next_ramp = now
+            self._ramp_step(now)
+            return
+        self.ramp, self._next_ramp = None, _INF
+        self._apply(*safe, now)
+
+    def _ramp_step(self, now: float) -> None:
+        if self.ramp is None or now < self._next_ramp:
+            return
+        self._apply(*self.ramp.at(now), now)
+        if self.ramp.done(now):
+            self.ramp, self._next_ramp = None, _INF
+        else:
+            self._next_ramp = max(self._next_ramp + FALLBACK_UPDATE_S, now)
+
+    def _boot(self, now: float) -> None:
+        self.ramp, self._next_ramp = None, _INF
+        super()._boot(now)
+        self.ramp, self._next_ramp = None, _INF
         safe = self.cfg.valve_safe_pa
-        self._apply(safe, safe, now)
+        if self.setpoints != (safe, safe):
+            self._apply(safe, safe, now)
 
     def _on_leave_operational(self, now: float) -> None:
         self._apply_safe(now)
         self.status &= ~VALVE_STATUS_RPDO_TIMEOUT
 
     def _shutdown(self, now: float) -> None:
-        self._apply_safe(now)
+        self._apply_safe(now, ramp=False)
 
     def _on_pdo(self, rec: Record, t_event: float, now: float) -> bool:
         cls = type(rec)
@@ -318,6 +364,7 @@ class ValveModuleEmulator(_ModuleEmulator):
             self._send(encode_emcy(self.cfg, self.node_id, EMCY_ERROR_RESET, 0))
         self.status = status | (self.status & VALVE_STATUS_SENSOR_FAULT)
         self._deadline = t_event + self.cfg.valve_rpdo_timeout_s
+        self.ramp, self._next_ramp = None, _INF
         self._apply(p1, p2, t_event)
 
     def _send_status(self, t_event: float) -> None:
@@ -340,17 +387,19 @@ class ValveModuleEmulator(_ModuleEmulator):
 
     def _poll(self, now: float) -> None:
         super()._poll(now)
+        self._ramp_step(now)
         if now >= self._deadline and self.state == STATE_OPERATIONAL:
             self.timeouts += 1
-            _log.warning("valve module %#x: no RPDO for %.3f s -> safe output %.0f Pa",
-                         self.node_id, self.cfg.valve_rpdo_timeout_s, self.cfg.valve_safe_pa)
+            _log.warning("valve module %#x: no RPDO for %.3f s -> ramp to the safe output "
+                         "%.0f Pa at %.0f Pa/s", self.node_id, self.cfg.valve_rpdo_timeout_s,
+                         self.cfg.valve_safe_pa, self.fallback_ramp_pa_s)
             self.status |= VALVE_STATUS_RPDO_TIMEOUT
             self._apply_safe(now)
             if self.cfg.emcy_enabled:
                 self._send(encode_emcy(self.cfg, self.node_id, EMCY_RPDO_TIMEOUT, 0x11))
 
     def _next_deadline(self) -> float:
-        return min(self._next_hb, self._deadline)
+        return min(self._next_hb, self._deadline, self._next_ramp)
 
     def stats(self) -> dict[str, int]:
         """Return counters (see base) plus ``timeouts`` and the current ``status`` byte."""
@@ -471,10 +520,12 @@ class DeviceHost:
         self._accepting = False
 
     @classmethod
-    def for_plant(cls, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None) -> DeviceHost:
+    def for_plant(cls, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None,
+                  fallback_ramp_pa_s: float = FALLBACK_RAMP_PA_S) -> DeviceHost:
         """Build the fake rig's host: ADC module then valve module on ``bus``."""
         cfg = cfg if cfg is not None else CanConfig()
-        return cls([AdcModuleEmulator(bus, plant, cfg), ValveModuleEmulator(bus, plant, cfg)])
+        return cls([AdcModuleEmulator(bus, plant, cfg),
+                    ValveModuleEmulator(bus, plant, cfg, fallback_ramp_pa_s)])
 
     def find(self, kind: type[_T]) -> _T:
         """Return the first module that is an instance of ``kind``."""

@@ -19,7 +19,12 @@ import yaml
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from pam_control.canbus.devices import AdcModuleEmulator, DeviceHost, ValveModuleEmulator
+from pam_control.canbus.devices import (
+    FALLBACK_RAMP_PA_S,
+    AdcModuleEmulator,
+    DeviceHost,
+    ValveModuleEmulator,
+)
 from pam_control.nodes.common import (
     ERROR,
     OK,
@@ -84,6 +89,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "-1 = the preset's", range=(-1.0, 100.0), units="kg"),
     ParamSpec("true_state_period", 0.005, "period of ~/true_state (steady clock); 0 = off",
               range=(0.0, 10.0), units="s", read_only=True),
+    ParamSpec("valve_fallback_ramp", FALLBACK_RAMP_PA_S, "emulated valve module: rate of its "
+              "linear ramp to can.valve_safe_pa on RPDO timeout / NMT stop (0 = step)",
+              range=(0.0, 1e8), units="Pa/s", read_only=True),
     *can_param_specs(),
 )
 
@@ -127,7 +135,7 @@ class FakeHardware(Node):
             self.rig.set_load(p["load_mass"])
         cfg = can_config(p.values, heartbeat_timeout_s=max(0.3, 3.0 * p["can.heartbeat_period_s"]))
         self._bus: can.BusABC | None = open_can_bus(p.values)
-        self.host = DeviceHost.for_plant(self._bus, self.rig, cfg)
+        self.host = DeviceHost.for_plant(self._bus, self.rig, cfg, p["valve_fallback_ramp"])
         self.host.start()
         self._radius = params.pulley_radius
         self._msg = JointState(name=TRUE_STATE_NAMES, position=[0.0] * 4, velocity=[0.0] * 4,

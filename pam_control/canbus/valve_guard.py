@@ -1,0 +1,223 @@
+r"""The valve driver's guard: command checks, the hold/ramp/safe state machine (no rclpy).
+
+The ROS node ``pam_control.nodes.valve_driver`` is a shell around :class:`ValveGuard`: it feeds
+commands (:meth:`ValveGuard.command`), the watchdog (:meth:`ValveGuard.watchdog`), faults
+(:meth:`ValveGuard.refuse`, :meth:`ValveGuard.stop`) and a periodic :meth:`ValveGuard.tick`,
+and writes whatever pair the guard returns. Times: ``now`` [s] on one monotonic clock;
+stamps [ns] on the ROS clock. States (``msg_docs/valve_driver.md``)::
+
+    inactive --activate--> idle (P0/P0 held) --command--> tracking
+    tracking --watchdog--> hold (last applied held for hold_s) --command--> tracking
+                           hold --hold_s over--> ramping --ramp done--> safe
+    any --refusal / stop / bus error (latched) or deactivate--> ramping --> safe
+    ramping, safe (not latched) --command within resume_tolerance of applied--> tracking
+
+Eq. 1: :math:`P_1 = P_0 + \Delta P`, :math:`P_2 = P_0 - \Delta P`; a command with
+:math:`P_1` or :math:`P_2` outside ``[p_min, p_max]`` is *refused* (not clamped).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from pam_control.canbus.ramp import PressureRamp
+
+__all__ = ["GuardConfig", "STATES", "ValveGuard", "Verdict"]
+
+INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE = (
+    "inactive", "idle", "tracking", "hold", "ramping", "safe")
+STATES = (INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE)
+"""Every state name (published on ``valve/state``)."""
+RANGE_TOLERANCE_PA = 1.0
+"""Slack [Pa] on the pressure limits for float round-off of ΔP = u_limit = P0."""
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Limits and stop settings (SI: Pa, s, ns for stamps)."""
+
+    p0: float = 200e3
+    p_min: float = 0.0
+    p_max: float = 400e3
+    safe_pa: float = 200e3
+    max_age_ns: int = 10_000_000
+    max_lead_ns: int = 2_000_000
+    hold_s: float = 0.1
+    stop_rate: float = 40e3
+    stop_blend: float = 0.15
+    resume_tolerance: float = 1e3
+    shutdown_max_s: float = 5.0
+
+
+@dataclass
+class Verdict:
+    """Outcome of one command: ``write`` is the pair to send (None: nothing to write).
+
+    ``key``/``reason`` name a rejection or refusal (None when accepted); ``refused`` is True
+    when it started a latched controlled stop.
+    """
+
+    write: tuple[float, float] | None
+    key: str | None = None
+    reason: str | None = None
+    refused: bool = False
+
+
+class ValveGuard:
+    """State machine of the valve driver (see the module docstring).
+
+    Attributes
+    ----------
+    state : str
+        One of :data:`STATES`.
+    applied : tuple[float, float]
+        Last pair *written successfully* (:meth:`written`), ``(nan, nan)`` before the first.
+    latched : str or None
+        Reason of a latched stop (refusal, ``~/stop``, bus error); cleared by :meth:`activate`.
+    stop_reason : str or None
+        Why the current hold/ramp/safe state was entered.
+    """
+
+    def __init__(self, cfg: GuardConfig) -> None:
+        self.cfg = cfg
+        self.state = INACTIVE
+        self.applied: tuple[float, float] = (math.nan, math.nan)
+        self.latched: str | None = None
+        self.stop_reason: str | None = None
+        self.ramp: PressureRamp | None = None
+        self.hold_until = math.inf
+        self.last_stamp_ns = 0
+        self.dp_limit = min(cfg.p_max - cfg.p0, cfg.p0 - cfg.p_min) + RANGE_TOLERANCE_PA
+
+    # --- helpers -------------------------------------------------------------------------
+    @property
+    def applied_dp(self) -> float:
+        """Applied ΔP = (P1 − P2) / 2 [Pa] (nan before the first write)."""
+        return 0.5 * (self.applied[0] - self.applied[1])
+
+    @property
+    def safe_pair(self) -> tuple[float, float]:
+        """The safe state ``(safe_pa, safe_pa)``."""
+        return self.cfg.safe_pa, self.cfg.safe_pa
+
+    def written(self, pair: tuple[float, float]) -> None:
+        """Record that ``pair`` reached the bus."""
+        self.applied = pair
+
+    def _start_ramp(self, now: float, reason: str, max_duration: float = math.inf) -> None:
+        start = self.applied if math.isfinite(self.applied[0]) else self.safe_pair
+        self.ramp = PressureRamp(start, self.safe_pair, now, self.cfg.stop_rate,
+                                 self.cfg.stop_blend, max_duration)
+        self.state = RAMPING
+        self.stop_reason = reason
+        self.hold_until = math.inf
+
+    # --- lifecycle -------------------------------------------------------------------------
+    def activate(self) -> tuple[float, float] | None:
+        """Clear a latch; hold P0/P0 (``idle``), or keep ramping if a stop is under way."""
+        self.latched = None
+        self.last_stamp_ns = 0
+        if self.state == RAMPING:
+            return None
+        self.state, self.stop_reason = IDLE, None
+        return self.cfg.p0, self.cfg.p0
+
+    def deactivate(self, now: float) -> None:
+        """Start a controlled stop (commands are ignored until :meth:`activate`)."""
+        if self.state not in (RAMPING, SAFE):
+            self._start_ramp(now, "deactivated")
+
+    # --- commands --------------------------------------------------------------------------
+    def command(self, dp: float, stamp_ns: int, now_ns: int, now: float) -> Verdict:
+        """Check one ΔP command [Pa] stamped ``stamp_ns``; return what to write.
+
+        Order: latched → ignored; non-finite or outside the limits → refused (latched stop);
+        stamped more than ``max_lead_ns`` in the future → refused; older than ``max_age_ns`` or
+        than the last accepted stamp → rejected (dropped; the watchdog handles silence); in
+        ramping/safe after an unlatched stop, further than ``resume_tolerance`` from the applied
+        ΔP → rejected (not bumpless); else accepted (→ tracking).
+        """
+        cfg = self.cfg
+        if self.latched is not None:
+            return Verdict(None, "ignored_latched", f"command ignored: stopped ({self.latched})")
+        if not math.isfinite(dp):
+            return self.refuse("refused_nonfinite", f"non-finite pressure_command {dp}", now)
+        if abs(dp) > self.dp_limit:
+            return self.refuse(
+                "refused_range", f"non-physical pressure_command {dp:.6g} Pa: |dP| must be <= "
+                f"{self.dp_limit - RANGE_TOLERANCE_PA:.6g} Pa (P0 {cfg.p0:g}, p_min {cfg.p_min:g},"
+                f" p_max {cfg.p_max:g})", now)
+        age = now_ns - stamp_ns
+        if -age > cfg.max_lead_ns:
+            return self.refuse(
+                "refused_future", f"pressure_command stamped {-age * 1e-6:.2f} ms in the future "
+                f"(tolerance {cfg.max_lead_ns * 1e-6:.1f} ms)", now)
+        if age > cfg.max_age_ns or stamp_ns < self.last_stamp_ns:
+            return Verdict(None, "rejected_stale", f"rejected stale pressure_command: age "
+                           f"{age * 1e-6:.2f} ms (max {cfg.max_age_ns * 1e-6:.1f} ms) or older "
+                           "than the last accepted one")
+        if self.state in (RAMPING, SAFE) and not (
+                abs(dp - self.applied_dp) <= cfg.resume_tolerance):
+            return Verdict(None, "rejected_resume", (
+                f"not resuming from {self.state}: command {dp * 1e-3:.2f} kPa vs applied "
+                f"{self.applied_dp * 1e-3:.2f} kPa (resume_tolerance "
+                f"{cfg.resume_tolerance * 1e-3:.2f} kPa; re-enter from valve/applied)"))
+        self.last_stamp_ns = stamp_ns
+        self.state, self.stop_reason, self.ramp = TRACKING, None, None
+        self.hold_until = math.inf
+        return Verdict((cfg.p0 + dp, cfg.p0 - dp))
+
+    def refuse(self, key: str, reason: str, now: float) -> Verdict:
+        """Refuse a command: latched controlled stop from the applied pair."""
+        self.stop(f"{key}: {reason}", now, latch=True)
+        return Verdict(None, key, reason, refused=True)
+
+    def stop(self, reason: str, now: float, latch: bool = True) -> None:
+        """Start a controlled stop (``latch``: commands ignored until :meth:`activate`)."""
+        if latch and self.latched is None:
+            self.latched = reason
+        if self.state not in (RAMPING, SAFE):
+            self._start_ramp(now, reason)
+
+    def watchdog(self, now: float, reason: str) -> bool:
+        """No command for the timeout: hold the applied pair for ``hold_s`` (True if entered)."""
+        if self.state != TRACKING:
+            return False
+        self.state, self.stop_reason = HOLD, reason
+        self.hold_until = now + self.cfg.hold_s
+        return True
+
+    # --- periodic ----------------------------------------------------------------------------
+    def tick(self, now: float) -> tuple[float, float] | None:
+        """Advance hold/ramp; return the pair to write now (None while tracking/inactive)."""
+        if self.state == HOLD:
+            if now < self.hold_until:
+                return self.applied
+            self._start_ramp(now, f"{self.stop_reason}; hold of {self.cfg.hold_s * 1e3:.0f} ms "
+                             "over")
+        if self.state == RAMPING:
+            assert self.ramp is not None
+            pair = self.ramp.at(now)
+            if self.ramp.done(now):
+                self.state, self.ramp = SAFE, None
+            return pair
+        if self.state == SAFE:
+            return self.safe_pair
+        if self.state == IDLE:
+            return self.cfg.p0, self.cfg.p0
+        return None
+
+    def shutdown_ramp(self, now: float) -> PressureRamp:
+        """Return the (bounded) ramp to the safe state used at shutdown."""
+        if self.state == RAMPING and self.ramp is not None \
+                and self.ramp.t_end - now <= self.cfg.shutdown_max_s:
+            return self.ramp
+        self._start_ramp(now, "shutdown", self.cfg.shutdown_max_s)
+        assert self.ramp is not None
+        return self.ramp
+
+    def label(self) -> str:
+        """``state`` or ``state: reason`` (the ``valve/state`` message)."""
+        reason = self.latched or self.stop_reason
+        return f"{self.state}: {reason}" if reason and self.state != TRACKING else self.state

@@ -1,0 +1,132 @@
+"""The valve driver's guard without ROS: checks, hold, ramp, latch and bumpless resume."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pam_control.canbus.valve_guard import (
+    HOLD,
+    IDLE,
+    RAMPING,
+    SAFE,
+    TRACKING,
+    GuardConfig,
+    ValveGuard,
+)
+
+MS = 1_000_000
+CFG = GuardConfig()
+
+
+def tracking_guard(dp: float = 50e3) -> ValveGuard:
+    g = ValveGuard(CFG)
+    assert g.activate() == (200e3, 200e3)
+    g.written((200e3, 200e3))
+    v = g.command(dp, 1000 * MS, 1000 * MS, 1.0)
+    assert v.write == (200e3 + dp, 200e3 - dp)
+    g.written(v.write)
+    return g
+
+
+def run(g: ValveGuard, t0: float, t1: float, dt: float = 0.005) -> list[tuple[float, float]]:
+    out, t = [], t0
+    while t <= t1:
+        pair = g.tick(t)
+        if pair is not None:
+            g.written(pair)
+            out.append(pair)
+        t += dt
+    return out
+
+
+@pytest.mark.parametrize("dp, key", [(math.nan, "refused_nonfinite"),
+                                     (math.inf, "refused_nonfinite"),
+                                     (1e12, "refused_range"), (-200.01e3, "refused_range")])
+def test_non_physical_commands_are_refused_not_clamped(dp: float, key: str) -> None:
+    g = tracking_guard()
+    v = g.command(dp, 1005 * MS, 1005 * MS, 1.005)
+    assert v.write is None and v.refused and v.key == key
+    assert g.state == RAMPING and g.latched and key in g.latched
+    # latched: even a good command is ignored until re-activation
+    assert g.command(50e3, 1010 * MS, 1010 * MS, 1.01).key == "ignored_latched"
+    pairs = run(g, 1.01, 4.0)
+    assert pairs[-1] == (200e3, 200e3) and g.state == SAFE
+    assert g.activate() == (200e3, 200e3) and g.latched is None and g.state == IDLE
+
+
+def test_limits_are_inclusive() -> None:
+    g = tracking_guard()
+    assert g.command(200e3, 1005 * MS, 1005 * MS, 1.0).write == (400e3, 0.0)
+
+
+def test_future_stamps_are_refused_old_ones_dropped() -> None:
+    g = tracking_guard()
+    assert g.command(1e3, 999 * MS, 1003 * MS, 1.0).key == "rejected_stale"  # older than last
+    assert g.command(1e3, 990 * MS, 1003 * MS, 1.0).key == "rejected_stale"  # 13 ms old
+    assert g.state == TRACKING
+    v = g.command(1e3, 1012 * MS, 1009 * MS, 1.0)  # 3 ms in the future > 2 ms tolerance
+    assert v.refused and v.key == "refused_future" and "future" in v.reason
+
+
+def test_watchdog_holds_then_ramps_and_a_command_in_the_hold_resumes() -> None:
+    g = tracking_guard()
+    assert g.watchdog(2.0, "watchdog")
+    assert g.state == HOLD and g.tick(2.05) == (250e3, 150e3)
+    v = g.command(48e3, 2060 * MS, 2060 * MS, 2.06)  # controller back within the hold
+    assert v.write == (248e3, 152e3) and g.state == TRACKING
+    g.written(v.write)
+    assert g.watchdog(3.0, "watchdog")
+    assert g.tick(3.099) == (248e3, 152e3)
+    assert g.tick(3.1) == (248e3, 152e3) and g.state == RAMPING  # the ramp starts here
+    p1, _ = g.tick(3.3)
+    assert g.state == RAMPING and p1 < 248e3
+
+
+def test_resume_after_a_stop_only_from_the_applied_value() -> None:
+    g = tracking_guard()
+    g.watchdog(2.0, "watchdog")
+    run(g, 2.0, 2.6)
+    assert g.state == RAMPING and g.latched is None
+    applied = g.applied_dp
+    far = g.command(applied + 5e3, 2600 * MS, 2600 * MS, 2.6)
+    assert far.write is None and far.key == "rejected_resume" and "applied" in far.reason
+    near = g.command(applied + 500.0, 2601 * MS, 2601 * MS, 2.6)
+    assert near.write is not None and g.state == TRACKING
+
+
+def test_ramp_from_the_applied_command_is_monotone_and_rate_limited() -> None:
+    g = tracking_guard(-80e3)
+    g.stop("stop requested", 5.0)
+    pairs = run(g, 5.0, 10.0)
+    dps = [0.5 * (a - b) for a, b in pairs]
+    assert dps[0] == pytest.approx(-80e3, abs=1.0) and dps[-1] == 0.0
+    assert all(b >= a for a, b in zip(dps, dps[1:]))
+    assert max(b - a for a, b in zip(dps, dps[1:])) <= CFG.stop_rate * 0.005 * 1.001
+    assert g.state == SAFE
+
+
+def test_deactivate_ramps_and_activate_waits_for_the_ramp() -> None:
+    g = tracking_guard()
+    g.deactivate(1.0)
+    assert g.state == RAMPING and g.latched is None
+    assert g.activate() is None and g.state == RAMPING  # keeps ramping
+    run(g, 1.0, 4.0)
+    assert g.state == SAFE
+
+
+def test_shutdown_ramp_is_bounded() -> None:
+    g = tracking_guard(200e3)
+    ramp = g.shutdown_ramp(1.0)
+    assert ramp.duration == pytest.approx(CFG.shutdown_max_s)
+    assert ramp.at(1.0) == (400e3, 0.0) and ramp.at(ramp.t_end) == (200e3, 200e3)
+
+
+def test_vent_ramps_both_channels_to_p_min() -> None:
+    g = ValveGuard(GuardConfig(safe_pa=0.0))
+    g.activate()
+    g.written((200e3, 200e3))
+    g.stop("stop", 0.0)
+    pairs = run(g, 0.0, 8.0)
+    assert pairs[-1] == (0.0, 0.0) and pairs[len(pairs) // 4][0] > 0.0

@@ -98,7 +98,9 @@ def buses(channel: str) -> Iterator[tuple[can.BusABC, can.BusABC]]:
 def rig(buses: tuple[can.BusABC, can.BusABC]) -> Iterator[tuple[DeviceHost, FakePlant, Any]]:
     dev, master = buses
     plant = FakePlant()
-    host = DeviceHost.for_plant(dev, plant, FAST)
+    # a fast fallback ramp (100 kPa in 0.1 s) keeps these tests short; the default rate is
+    # tested in test_rpdo_timeout_ramps_linearly_at_the_configured_rate
+    host = DeviceHost.for_plant(dev, plant, FAST, fallback_ramp_pa_s=1e6)
     host.start()
     yield host, plant, master
     host.stop()
@@ -230,6 +232,8 @@ def test_nmt_stop_gives_safe_output_and_no_pdos(rig: Any) -> None:
     assert wait_for(lambda: plant.setpoints[-1][:2] == (300e3, 100e3))
     send_nmt(master, FAST, c.NMT_STOP, 0x10)
     assert wait_for(lambda: plant.setpoints[-1][:2] == (200e3, 200e3))
+    ramp = [sp[:2] for sp in plant.setpoints if sp[:2] != (300e3, 100e3)]
+    assert len(ramp) >= 5, "NMT stop must ramp to the safe output, not step"
     valve = host.find(ValveModuleEmulator)
     assert valve.nmt_state == c.STATE_STOPPED
     assert host.find(AdcModuleEmulator).nmt_state == c.STATE_OPERATIONAL
@@ -258,8 +262,8 @@ def test_rpdo_timeout_gives_safe_output_and_emcy(rig: Any) -> None:
     assert emcy is not None
     rec = FrameDecoder(FAST).decode_message(emcy)
     assert rec.error_code == c.EMCY_RPDO_TIMEOUT  # type: ignore[union-attr]
-    assert plant.setpoints[-1][:2] == (200e3, 200e3)
     assert 0.04 <= t_safe - t_last <= 0.2
+    assert wait_for(lambda: plant.setpoints[-1][:2] == (200e3, 200e3))
     valve = host.find(ValveModuleEmulator)
     assert valve.timeouts == 1
     assert valve.status & c.VALVE_STATUS_RPDO_TIMEOUT
@@ -472,3 +476,47 @@ def test_with_realtime_rig(buses: tuple[can.BusABC, can.BusABC]) -> None:
         assert abs(readings[-1].counts - 2048) < 50  # at rest near theta = 0
         assert vc.last_status is not None
         assert host.errors == 0 and host.find(AdcModuleEmulator).errors == 0
+
+
+def test_rpdo_timeout_ramps_linearly_at_the_configured_rate(
+        buses: tuple[can.BusABC, can.BusABC]) -> None:
+    """The module's own fallback (driver lost) ramps at fallback_ramp_pa_s, updated every 5 ms."""
+    from pam_control.canbus.devices import FALLBACK_RAMP_PA_S
+
+    dev, master = buses
+    plant = FakePlant()
+    rate = 250e3  # 50 kPa in 0.2 s
+    with DeviceHost.for_plant(dev, plant, FAST, fallback_ramp_pa_s=rate) as host:
+        start_all(master)
+        assert wait_for(lambda: operational(host))
+        ValveClient(FAST).write_setpoints(master, 250e3, 150e3)
+        assert wait_for(lambda: plant.setpoints[-1][:2] == (250e3, 150e3))
+        n = len(plant.setpoints)
+        assert wait_for(lambda: plant.setpoints[-1][:2] == (200e3, 200e3), 2.0)
+        valve = host.find(ValveModuleEmulator)
+        assert valve.timeouts == 1 and valve.ramp is None
+    ramp = plant.setpoints[n:]
+    assert len(ramp) >= 10  # 0.2 s at 5 ms: ~40 updates (fewer on a loaded machine)
+    p1 = [p for p, _, _ in ramp]
+    assert all(b <= a for a, b in zip(p1, p1[1:], strict=False))  # monotone towards P0
+    slopes = [(a[0] - b[0]) / (b[2] - a[2])
+              for a, b in zip(ramp, ramp[1:], strict=False) if b[2] > a[2]]
+    assert max(slopes) <= rate * 1.01  # never faster than the configured rate
+    assert ramp[-1][2] - ramp[0][2] == pytest.approx(50e3 / rate, abs=0.05)
+    assert FALLBACK_RAMP_PA_S == 25e3
+    with pytest.raises(ValueError, match="fallback_ramp_pa_s"):
+        ValveModuleEmulator(dev, plant, FAST, fallback_ramp_pa_s=-1.0)
+
+
+def test_a_valid_rpdo_ends_the_fallback_ramp(rig: Any) -> None:
+    host, plant, master = rig
+    valve = host.find(ValveModuleEmulator)
+    valve.fallback_ramp_pa_s = 10e3  # slow: the master comes back mid-ramp
+    start_all(master)
+    assert wait_for(lambda: operational(host))
+    vc = ValveClient(FAST)
+    vc.write_setpoints(master, 300e3, 100e3)
+    assert wait_for(lambda: valve.ramp is not None, 1.0)
+    vc.write_setpoints(master, 260e3, 140e3)
+    assert wait_for(lambda: plant.setpoints[-1][:2] == (260e3, 140e3))
+    assert valve.ramp is None

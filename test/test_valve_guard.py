@@ -102,8 +102,8 @@ def test_ramp_from_the_applied_command_is_monotone_and_rate_limited() -> None:
     pairs = run(g, 5.0, 10.0)
     dps = [0.5 * (a - b) for a, b in pairs]
     assert dps[0] == pytest.approx(-80e3, abs=1.0) and dps[-1] == 0.0
-    assert all(b >= a for a, b in zip(dps, dps[1:]))
-    assert max(b - a for a, b in zip(dps, dps[1:])) <= CFG.stop_rate * 0.005 * 1.001
+    assert all(b >= a for a, b in zip(dps, dps[1:], strict=False))
+    assert max(b - a for a, b in zip(dps, dps[1:], strict=False)) <= CFG.stop_rate * 0.005 * 1.001
     assert g.state == SAFE
 
 

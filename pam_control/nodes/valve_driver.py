@@ -189,6 +189,7 @@ class ValveDriver(ReleasingLifecycleNode):
         self._state_pub: Any = None
         self._published_state = ""
         self._owner_gid: tuple[int, ...] | None = None
+        self._activate_fault = ""
         self._topic = ""
         self.accepted = self.rejected_nonfinite = self.rejected_stale = self.clamped = 0
         self.refused = self.watchdog_trips = self.bus_errors = self.stops = 0
@@ -514,8 +515,10 @@ class ValveDriver(ReleasingLifecycleNode):
         except (can.CanError, OSError) as exc:
             fault = f"NMT start failed: {exc}"
         if fault:
-            self._diag.fault("activate_refused", f"activate refused: {fault}", ERROR)
+            self._activate_fault = f"activate refused: {fault}"
+            self._diag.fault("activate_refused", self._activate_fault, ERROR)
             return _FAILURE
+        self._activate_fault = ""
         self._owner_gid = None
         self._stop_timer.cancel()
         pair = self._guard.activate()
@@ -616,6 +619,8 @@ class ValveDriver(ReleasingLifecycleNode):
         }
         if new["bus_errors"] or (self._active and module is not None and module.lost):
             return ERROR, "valve module not reachable (bus error or heartbeat lost)", values
+        if self._activate_fault and not self._active:
+            return ERROR, self._activate_fault, values
         if guard.latched:
             return ERROR, f"stopped ({guard.state}, latched): {guard.latched}", values
         if self._active and guard.state in (HOLD, RAMPING, SAFE) and guard.stop_reason:

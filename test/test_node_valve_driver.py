@@ -30,9 +30,12 @@ RPDO = CFG.valve_rpdo_id
 P0 = 200e3
 SPEED_LIMIT = 30.0  # deg/s: the driver's default stop_max_speed
 # Real-time bound on the measured joint speed: the offline test (test_valve_ramp) shows
-# < 30 deg/s with writes every 5 ms; a late stop tick on a loaded machine makes one larger
-# staircase step (22 deg/s of kick per kPa), hence the margin. A step stop gives > 1000.
-RT_SPEED_BOUND = 1.5 * SPEED_LIMIT
+# < 30 deg/s with writes every 5 ms, and 26-30 deg/s are measured here on a quiet machine. An
+# executor stalled for > 100 ms on a loaded machine lets the module's own fallback ramp start,
+# and every late write is a staircase step (up to 0.4 kPa: ~9 deg/s of kick, 22 deg/s per
+# kPa), so peaks up to ~45 deg/s were seen with the full suite running; hence 2x. A step
+# stop (today's main) gives > 1000 deg/s.
+RT_SPEED_BOUND = 2.0 * SPEED_LIMIT
 
 
 class Plant:
@@ -88,7 +91,7 @@ class Rig:
         from sensor_msgs.msg import FluidPressure, JointState
         from std_msgs.msg import String
 
-        from pam_control.nodes.common import QOS_CONTROL, QOS_LATCHED, QOS_STREAM
+        from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM
         from pam_control.nodes.valve_driver import ValveDriver
 
         self.ctx = ctx
@@ -453,7 +456,7 @@ def test_fault_refused_command_leads_to_a_latched_controlled_stop(
 
 
 def test_fault_second_publisher_is_refused(physics_rig: Any, capfd: Any) -> None:
-    from pam_control.nodes.common import QOS_CONTROL
+    from pam_control.nodes.qos import QOS_CONTROL
 
     rig = physics_rig()
     rig.start_at(50e3)

@@ -130,3 +130,14 @@ def test_vent_ramps_both_channels_to_p_min() -> None:
     g.stop("stop", 0.0)
     pairs = run(g, 0.0, 8.0)
     assert pairs[-1] == (0.0, 0.0) and pairs[len(pairs) // 4][0] > 0.0
+
+
+def test_a_stalled_writer_continues_the_ramp_instead_of_jumping() -> None:
+    g = tracking_guard()
+    g.stop("stop", 1.0)
+    run(g, 1.0, 1.3)
+    before = g.applied_dp
+    pair = g.tick(1.6)  # the executor was stalled for 300 ms
+    g.written(pair)
+    assert before - g.applied_dp <= CFG.stop_rate * 0.010 * 1.001
+    assert g.state == RAMPING

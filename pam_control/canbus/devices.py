@@ -73,7 +73,7 @@ from pam_control.canbus.codec import (
     encode_valve_status,
 )
 from pam_control.canbus.inproc import InProcessBus
-from pam_control.canbus.ramp import PressureRamp
+from pam_control.canbus.ramp import MAX_STEP_S, PressureRamp
 
 __all__ = ["AdcModuleEmulator", "DeviceHost", "FALLBACK_RAMP_PA_S", "Plant",
            "ValveModuleEmulator"]
@@ -320,8 +320,8 @@ class ValveModuleEmulator(_ModuleEmulator):
     def _ramp_step(self, now: float) -> None:
         if self.ramp is None or now < self._next_ramp:
             return
-        self._apply(*self.ramp.at(now), now)
-        if self.ramp.done(now):
+        self._apply(*self.ramp.step(now, MAX_STEP_S), now)
+        if self.ramp.finished:
             self.ramp, self._next_ramp = None, _INF
         else:
             self._next_ramp = max(self._next_ramp + FALLBACK_UPDATE_S, now)

@@ -50,6 +50,7 @@ __all__ = [
     "DC_GAIN_DEG_PER_KPA",
     "LINEAR_MARGIN",
     "LINEAR_RAMP_OVERSHOOT",
+    "MAX_STEP_S",
     "NATURAL_PERIOD_S",
     "SCURVE_MARGIN",
     "PressureRamp",
@@ -64,6 +65,9 @@ NATURAL_PERIOD_S = 2.0 * math.pi / 41.3
 """Natural period :math:`T_n = 2\\pi/\\omega_n` [s] of the rig (0.152 s)."""
 LINEAR_RAMP_OVERSHOOT = 1.0 + math.exp(-math.pi * 0.06 / math.sqrt(1.0 - 0.06**2))
 """Velocity overshoot of a sudden rate change for ζ = 0.06 (≈ 1.83)."""
+MAX_STEP_S = 0.01
+"""Largest ramp time one write may advance (:meth:`PressureRamp.step`): two 5 ms periods, so a
+late write moves ΔP by at most ``rate * 10 ms`` (0.4 kPa at 40 kPa/s)."""
 SCURVE_MARGIN = 1.25
 """Margin :math:`m` of :func:`stop_rate` for the S-curve (blend ≈ one natural period)."""
 LINEAR_MARGIN = 2.0
@@ -172,6 +176,8 @@ class PressureRamp:
             self.rate, self.blend = rate * scale, self.blend / scale
             self.duration = ramp_duration(self.distance, self.rate, self.blend)
         self.t_end = t0 + self.duration
+        self._t = t0
+        self._last = t0
 
     def fraction(self, t: float) -> float:
         r"""Return the normalised progress :math:`s(t) \in [0, 1]`."""
@@ -190,3 +196,22 @@ class PressureRamp:
     def done(self, t: float) -> bool:
         """Return True from ``t_end`` on."""
         return t >= self.t_end
+
+    def step(self, now: float, max_step: float = math.inf) -> tuple[float, float]:
+        """Advance the ramp's own clock by ``min(now - last call, max_step)``; return the pair.
+
+        A writer that was stalled (a busy executor, a descheduled thread) then continues the
+        ramp where it left off instead of jumping to ``at(now)``: one write never moves the
+        set pressures by more than ``rate * max_step``, so a stall slows the stop down rather
+        than turning it into a step.
+        """
+        dt = now - self._last
+        self._last = now
+        if dt > 0.0:
+            self._t = min(self._t + min(dt, max_step), self.t_end)
+        return self.at(self._t)
+
+    @property
+    def finished(self) -> bool:
+        """True once :meth:`step` has reached the end of the ramp."""
+        return self._t >= self.t_end

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from pam_control.canbus.ramp import PressureRamp
+from pam_control.canbus.ramp import MAX_STEP_S, PressureRamp
 
 __all__ = ["GuardConfig", "STATES", "ValveGuard", "Verdict"]
 
@@ -198,8 +198,8 @@ class ValveGuard:
                              "over")
         if self.state == RAMPING:
             assert self.ramp is not None
-            pair = self.ramp.at(now)
-            if self.ramp.done(now):
+            pair = self.ramp.step(now, MAX_STEP_S)
+            if self.ramp.finished:
                 self.state, self.ramp = SAFE, None
             return pair
         if self.state == SAFE:
@@ -209,7 +209,10 @@ class ValveGuard:
         return None
 
     def shutdown_ramp(self, now: float) -> PressureRamp:
-        """Return the (bounded) ramp to the safe state used at shutdown."""
+        """Start (or keep) the bounded ramp to the safe state used at shutdown; return it.
+
+        Step it with :meth:`tick` until ``state`` is ``safe``.
+        """
         if self.state == RAMPING and self.ramp is not None \
                 and self.ramp.t_end - now <= self.cfg.shutdown_max_s:
             return self.ramp

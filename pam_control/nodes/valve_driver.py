@@ -51,27 +51,20 @@ from pam_control.canbus.valve_guard import (
     GuardConfig,
     ValveGuard,
 )
+from pam_control.canbus.watch import ModuleWatch
+from pam_control.core.params import ParamSpec
 from pam_control.core.units import P0_PA
-from pam_control.nodes.common import (
-    ERROR,
-    OK,
-    QOS_CONTROL,
-    QOS_LATCHED,
-    QOS_STREAM,
-    WARN,
-    Diagnostics,
-    ModuleWatch,
-    ParameterTable,
-    ParamSpec,
-    ReleasingLifecycleNode,
-    Throttle,
+from pam_control.nodes.can_params import (
     can_config,
     can_config_error,
     can_param_specs,
     open_can_bus,
-    run_node,
-    steady_clock,
 )
+from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics, Throttle
+from pam_control.nodes.lifecycle import ReleasingLifecycleNode
+from pam_control.nodes.params import ParameterTable
+from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, steady_clock
+from pam_control.nodes.runtime import run_node
 
 DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command from its one "
                "owner and writes the valve module over CAN; refusals, watchdog hold and "
@@ -385,18 +378,21 @@ class ValveDriver(ReleasingLifecycleNode):
         bus, self._bus = getattr(self, "_bus", None), None
         if bus is None:
             return
-        valve = self._valve
-        ramp = self._guard.shutdown_ramp(time.monotonic())
+        valve, guard = self._valve, self._guard
+        ramp = guard.shutdown_ramp(time.monotonic())
+        deadline = ramp.t_end + 1.0  # steps are capped (PressureRamp.step): allow some stall
         try:
             while True:
-                now = time.monotonic()
-                pair = ramp.at(now)
+                pair = guard.tick(time.monotonic())
+                if pair is None:
+                    break
+                if time.monotonic() > deadline:
+                    pair = guard.safe_pair
                 valve.write_setpoints(bus, *pair)
-                self._guard.written(pair)
-                if ramp.done(now):
+                guard.written(pair)
+                if guard.state != RAMPING or pair == guard.safe_pair:
                     break
                 time.sleep(STOP_PERIOD)
-            self._guard.tick(time.monotonic())
         except Exception:  # noqa: BLE001 - best effort on the way out
             pass
         try:

@@ -162,6 +162,11 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
     # the watchdog fires command_timeout after the last command; the allowance is for the
     # executor's scheduling on a busy 2-core machine (this test spins with 1 ms granularity)
     assert tripped_at - last_command <= timeout + 0.030
+    # the watchdog holds the applied command, then ramps to P0 (a controlled stop: seconds)
+    assert valve._guard.state in ("hold", "ramping")
+    deadline = time.monotonic() + 8.0
+    while time.monotonic() < deadline and valve._guard.state != "safe":
+        executor.spin_once(timeout_sec=0.01)
     state = rig.true_state()
     assert state["p1_target"] == pytest.approx(P0_PA) and state["p2_target"] == pytest.approx(P0_PA)
 

@@ -144,10 +144,21 @@ def test_calibration_parameters_at_runtime(bench: Any) -> None:
     assert b.sensor.get_parameter("calibration.direction").value == -1
 
 
-def test_dead_sensor_publishes_nothing_and_reports_error(bench: Any) -> None:
-    b = bench(None, max_consecutive_misses=3)
-    assert spin_until(b.executor, lambda: any(s.level == b"\x02" for s in b.diags), 2.0)
+def test_activate_without_module_is_refused(bench: Any, capfd: Any) -> None:
+    b = bench(None)
+    assert b.sensor._state_label == "inactive"  # configured, activation refused
+    assert "activate refused: no heartbeat from the ADC module" in capfd.readouterr().err
+    spin_for(b.executor, 0.1)
     assert b.samples == []
+
+
+def test_dead_sensor_publishes_nothing_and_reports_error(bench: Any) -> None:
+    b = bench(Pot(2048), max_consecutive_misses=3)
+    assert spin_until(b.executor, lambda: len(b.samples) >= 2, 2.0)
+    b.module.stop()  # the module dies while the sensor is active
+    n = len(b.samples)
+    assert spin_until(b.executor, lambda: any(s.level == b"\x02" for s in b.diags), 2.0)
+    assert len(b.samples) <= n + 1
     assert b.sensor.misses["timeout"] >= 3
     error = next(s for s in b.diags if s.level == b"\x02")
     assert "missed" in error.message or "no valid angle" in error.message

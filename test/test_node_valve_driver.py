@@ -597,7 +597,7 @@ def test_fault_activate_without_module_is_refused(ros_context: Any, capfd: Any) 
         assert rig.driver._state_label == "inactive"  # configure ok, activate refused
         assert rig.driver._guard.state == "inactive"
         assert rig.settle(lambda: rig.diag_says("activate refused", "no heartbeat"), 2.0)
-        assert "no heartbeat from the valve module (CAN node 0x10)" in capfd.readouterr().err
+        assert "no heartbeat from the valve module on inproc:" in capfd.readouterr().err
         rig.module.start()  # recovery: the module appears, activation succeeds
         rig.driver.trigger_activate()
         assert rig.driver._state_label == "active"

@@ -5,6 +5,7 @@
 * :class:`ValveClient` - writes the valve RPDO1 and keeps the last valve TPDO1.
 * :class:`HeartbeatMonitor` - heartbeat consumer: last-seen time and NMT state per node.
 * :func:`send_nmt`, :func:`drain` - NMT commands; non-blocking frame routing.
+* :func:`await_module` - a driver's activation check: is its module on the bus?
 
 Each node should open its **own** Bus object (on the ``virtual`` interface every Bus
 gets a copy of every frame; on SocketCAN every socket does): frames a node receives but
@@ -26,6 +27,7 @@ from pam_control.canbus.codec import (
     ADC_STATUS_SENSOR_FAULT,
     STATE_BOOTUP,
     STATE_OPERATIONAL,
+    STATE_PRE_OPERATIONAL,
     AdcSample,
     CanConfig,
     FrameDecoder,
@@ -44,6 +46,7 @@ __all__ = [
     "FrameCallback",
     "HeartbeatMonitor",
     "ValveClient",
+    "await_module",
     "drain",
     "send_nmt",
 ]
@@ -95,6 +98,44 @@ def drain(
         if rec is not None and on_frame is not None:
             on_frame(rec, msg)
     return n
+
+
+MODULE_STATES_OK = (STATE_OPERATIONAL, STATE_PRE_OPERATIONAL, STATE_BOOTUP)
+"""NMT states in which a driver may take a module over (stopped: held by another master)."""
+
+
+def await_module(
+    bus: can.BusABC,
+    decoder: FrameDecoder,
+    monitor: HeartbeatMonitor,
+    node_id: int,
+    timeout: float,
+    on_frame: FrameCallback | None = None,
+    what: str = "module",
+) -> str | None:
+    """Wait up to ``timeout`` s for ``node_id``'s heartbeat; return why it is not usable, or None.
+
+    Frames read meanwhile go to ``on_frame`` (which should feed ``monitor``; default:
+    ``monitor.handle``). The module must be alive (a heartbeat younger than the monitor's
+    timeout) and in one of :data:`MODULE_STATES_OK`. The protocol has no SDO, so the
+    identity object (0x1018) is not checked.
+    """
+    route = on_frame if on_frame is not None else monitor.handle
+    deadline = time.monotonic() + timeout
+    while True:
+        drain(bus, decoder, route)
+        if monitor.alive(node_id):
+            break
+        if time.monotonic() >= deadline:
+            return (f"no heartbeat from the {what} (CAN node {node_id:#x}) within "
+                    f"{timeout:.2f} s: is it powered, on this bus, with this node id and a "
+                    "heartbeat producer time set?")
+        time.sleep(0.005)
+    state = monitor.state(node_id)
+    if state not in MODULE_STATES_OK:
+        return (f"{what} (CAN node {node_id:#x}) reports NMT state {state:#04x} (need "
+                "operational or pre-operational; stopped = held stopped by another master)")
+    return None
 
 
 class AdcClient:

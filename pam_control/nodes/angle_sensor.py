@@ -22,7 +22,7 @@ from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 
 from pam_control.canbus.bus import CanBusError
-from pam_control.canbus.client import AdcClient, drain
+from pam_control.canbus.client import AdcClient, await_module, drain
 from pam_control.canbus.codec import ADC_STATUS_OVERRANGE, ADC_STATUS_SENSOR_FAULT, FrameDecoder
 from pam_control.canbus.watch import ModuleWatch
 from pam_control.core.params import ParamSpec
@@ -228,11 +228,17 @@ class AngleSensor(ReleasingLifecycleNode):
         return _SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """NMT start the ADC module and start the sampling timer."""
+        """Check the ADC module is on the bus, NMT start it and start the sampling timer."""
         try:
-            self._module.start(self._bus)
+            fault = await_module(self._bus, self._decoder, self._module.monitor,
+                                 self._module.node_id, self._params["heartbeat_timeout"],
+                                 what="ADC module")
+            if fault is None:
+                self._module.start(self._bus)
         except (can.CanError, OSError) as exc:
-            self._diag.fault("bus_error", f"NMT start failed: {exc}", ERROR)
+            fault = f"NMT start failed: {exc}"
+        if fault:
+            self._diag.fault("activate_refused", f"activate refused: {fault}", ERROR)
             return _FAILURE
         self._last_ns = 0
         self.consecutive_misses = 0

@@ -31,16 +31,8 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from pam_control.canbus.bus import CanBusError
-from pam_control.canbus.client import ValveClient, drain
-from pam_control.canbus.codec import (
-    STATE_BOOTUP,
-    STATE_OPERATIONAL,
-    STATE_PRE_OPERATIONAL,
-    CodecError,
-    Emcy,
-    FrameDecoder,
-    Record,
-)
+from pam_control.canbus.client import ValveClient, await_module, drain
+from pam_control.canbus.codec import CodecError, Emcy, FrameDecoder, Record
 from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA, SCURVE_MARGIN, stop_rate
 from pam_control.canbus.valve_guard import (
     HOLD,
@@ -75,7 +67,6 @@ POLL_PERIOD = 0.01
 STOP_PERIOD = 0.005
 """Period [s] of the hold/ramp writes (one per loop sample)."""
 MUSCLES = ["muscle_1", "muscle_2"]
-MODULE_STATES_OK = (STATE_OPERATIONAL, STATE_PRE_OPERATIONAL, STATE_BOOTUP)
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
 
@@ -480,32 +471,13 @@ class ValveDriver(ReleasingLifecycleNode):
         self._publish_state()
         return _SUCCESS
 
-    def _await_module(self) -> str | None:
-        """Wait up to ``heartbeat_timeout`` for the module's heartbeat; return a fault or None."""
-        node = self._cfg.valve_node_id
-        monitor = self._module.monitor
-        deadline = time.monotonic() + self._params["heartbeat_timeout"]
-        while True:
-            drain(self._bus, self._decoder, self._on_frame)
-            if monitor.alive(node):
-                break
-            if time.monotonic() >= deadline:
-                return (f"no heartbeat from the valve module (CAN node {node:#x}) within "
-                        f"{self._params['heartbeat_timeout']:.2f} s on "
-                        f"{self._params['can.interface']}:{self._params['can.channel']}: is it "
-                        "powered, on this bus, with this node id and a heartbeat producer time "
-                        f"of {self._cfg.heartbeat_period_s:g} s?")
-            time.sleep(0.005)
-        state = monitor.state(node)
-        if state not in MODULE_STATES_OK:
-            return (f"valve module (CAN node {node:#x}) reports NMT state {state:#04x} (need "
-                    "operational or pre-operational; stopped = held stopped by another master)")
-        return None
-
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Check the module is there, NMT start it, hold P0/P0, arm the watchdog."""
         try:
-            fault = self._await_module()
+            fault = await_module(
+                self._bus, self._decoder, self._module.monitor, self._cfg.valve_node_id,
+                self._params["heartbeat_timeout"], self._on_frame,
+                f"valve module on {self._params['can.interface']}:{self._params['can.channel']}")
             if fault is None:
                 self._module.start(self._bus)
         except (can.CanError, OSError) as exc:

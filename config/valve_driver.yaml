@@ -16,7 +16,8 @@
     stop_max_speed: 30.0          # [deg/s] joint speed limit of a controlled stop
     stop_dc_gain: 0.595           # [deg/kPa] joint static gain (stop rate = max_speed/(gain*1.25))
     stop_blend_time: 0.15         # [s] S-curve blend (~ one natural period of the joint)
-    resume_tolerance: 1000.0      # [Pa] resume after a stop only this close to the applied dP
+    resume_tolerance: 1000.0      # [Pa] after a stop: commands closer than this taken at once
+    resume_rate: 25000.0          # [Pa/s] ... further ones approached by a slew at this rate
     shutdown_ramp_max: 5.0        # [s] longest blocking stop ramp at shutdown
     command_owner: ""             # node allowed to publish pressure_command ("" = first one)
     heartbeat_timeout: 0.35       # [s] read-only; valve module heartbeat consumer time

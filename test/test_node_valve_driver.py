@@ -345,12 +345,18 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
                       == ["hold", "ramping", "safe"], 2.0), rig.states
     assert rig.settle(lambda: rig.diag_says("watchdog", "holding"), 2.0)
     assert "watchdog: no valid pressure_command" in capfd.readouterr().err
-    # recovery: a command far from the applied dP (0) is not taken; one from it is
-    rig.command(30e3)
-    assert rig.settle(lambda: rig.diag_says("not resuming from safe"), 2.0)
-    assert rig.driver._guard.state == "safe"
-    rig.command(500.0)
-    assert rig.wait_state("tracking", 1.0)
+    # recovery: the controller comes back at 10 kPa: the applied dP slews there (resuming)
+    t_resume = time.monotonic()
+    rig.stream(10e3, 0.2)
+    assert rig.driver._guard.state == "resuming"
+    assert rig.settle(lambda: rig.diag_says("resuming"), 2.0)
+    end = time.monotonic() + 2.0  # 10 kPa at 25 kPa/s: 0.4 s, slower if commands come late
+    while rig.driver._guard.state != "tracking" and time.monotonic() < end:
+        rig.stream(10e3, 0.05)
+    assert rig.driver._guard.state == "tracking"
+    peak = rig.probe.peak(since=t_resume)
+    show(capfd, f"resume by slew: peak joint speed {peak:.1f} deg/s")
+    assert peak < RT_SPEED_BOUND
 
 
 def test_fault_controller_stall_within_the_hold_resumes_bumplessly(physics_rig: Any) -> None:

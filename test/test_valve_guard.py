@@ -84,16 +84,38 @@ def test_watchdog_holds_then_ramps_and_a_command_in_the_hold_resumes() -> None:
     assert g.state == RAMPING and p1 < 248e3
 
 
-def test_resume_after_a_stop_only_from_the_applied_value() -> None:
+def test_resume_after_a_stop_slews_from_the_applied_value() -> None:
     g = tracking_guard()
     g.watchdog(2.0, "watchdog")
     run(g, 2.0, 2.6)
     assert g.state == RAMPING and g.latched is None
     applied = g.applied_dp
-    far = g.command(applied + 5e3, 2600 * MS, 2600 * MS, 2.6)
-    assert far.write is None and far.key == "rejected_resume" and "applied" in far.reason
-    near = g.command(applied + 500.0, 2601 * MS, 2601 * MS, 2.6)
+    # the controller comes back far from the applied dP: re-entry by a slew, never a step
+    t, stamp, dps = 2.6, 2600, []
+    while g.state != TRACKING and t < 5.0:
+        v = g.command(applied + 5e3, stamp * MS, stamp * MS, t)
+        assert v.write is not None
+        g.written(v.write)
+        dps.append(g.applied_dp)
+        t, stamp = t + 0.005, stamp + 5
+    assert g.state == TRACKING and dps[-1] == pytest.approx(applied + 5e3)
+    steps = [b - a for a, b in zip(dps, dps[1:], strict=False)]
+    assert max(steps) <= CFG.resume_rate * 0.005 * 1.001
+    assert len(dps) >= 4e3 / (CFG.resume_rate * 0.005)  # ~5 kPa at 125 Pa per command
+    # close to the applied value: taken at once
+    g.watchdog(6.0, "watchdog")
+    run(g, 6.0, 6.2)
+    near = g.command(g.applied_dp + 500.0, 6200 * MS, 6200 * MS, 6.2)
     assert near.write is not None and g.state == TRACKING
+
+
+def test_vent_does_not_resume_without_reactivation() -> None:
+    g = ValveGuard(GuardConfig(safe_pa=0.0))
+    g.activate()
+    g.written((200e3, 200e3))
+    g.stop("stop", 0.0, latch=False)
+    run(g, 0.0, 8.0)
+    assert g.command(0.0, 1, 1, 8.0).key == "rejected_resume"
 
 
 def test_ramp_from_the_applied_command_is_monotone_and_rate_limited() -> None:

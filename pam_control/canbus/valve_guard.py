@@ -10,7 +10,8 @@ stamps [ns] on the ROS clock. States (``msg_docs/valve_driver.md``)::
     tracking --watchdog--> hold (last applied held for hold_s) --command--> tracking
                            hold --hold_s over--> ramping --ramp done--> safe
     any --refusal / stop / bus error (latched) or deactivate--> ramping --> safe
-    ramping, safe (not latched) --command within resume_tolerance of applied--> tracking
+    ramping, safe (not latched) --command--> resuming (applied ΔP slews to the commands at
+                                resume_rate) --gap within resume_tolerance--> tracking
 
 Eq. 1: :math:`P_1 = P_0 + \Delta P`, :math:`P_2 = P_0 - \Delta P`; a command with
 :math:`P_1` or :math:`P_2` outside ``[p_min, p_max]`` is *refused* (not clamped).
@@ -25,9 +26,9 @@ from pam_control.canbus.ramp import MAX_STEP_S, PressureRamp
 
 __all__ = ["GuardConfig", "STATES", "ValveGuard", "Verdict"]
 
-INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE = (
-    "inactive", "idle", "tracking", "hold", "ramping", "safe")
-STATES = (INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE)
+INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE, RESUMING = (
+    "inactive", "idle", "tracking", "hold", "ramping", "safe", "resuming")
+STATES = (INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE, RESUMING)
 """Every state name (published on ``valve/state``)."""
 RANGE_TOLERANCE_PA = 1.0
 """Slack [Pa] on the pressure limits for float round-off of ΔP = u_limit = P0."""
@@ -47,6 +48,7 @@ class GuardConfig:
     stop_rate: float = 40e3
     stop_blend: float = 0.15
     resume_tolerance: float = 1e3
+    resume_rate: float = 25e3
     shutdown_max_s: float = 5.0
 
 
@@ -88,6 +90,7 @@ class ValveGuard:
         self.ramp: PressureRamp | None = None
         self.hold_until = math.inf
         self.last_stamp_ns = 0
+        self._t_write = -math.inf
         self.dp_limit = min(cfg.p_max - cfg.p0, cfg.p0 - cfg.p_min) + RANGE_TOLERANCE_PA
 
     # --- helpers -------------------------------------------------------------------------
@@ -157,15 +160,25 @@ class ValveGuard:
             return Verdict(None, "rejected_stale", f"rejected stale pressure_command: age "
                            f"{age * 1e-6:.2f} ms (max {cfg.max_age_ns * 1e-6:.1f} ms) or older "
                            "than the last accepted one")
-        if self.state in (RAMPING, SAFE) and not (
-                abs(dp - self.applied_dp) <= cfg.resume_tolerance):
+        if self.state in (RAMPING, SAFE, RESUMING) and cfg.safe_pa != cfg.p0:
             return Verdict(None, "rejected_resume", (
-                f"not resuming from {self.state}: command {dp * 1e-3:.2f} kPa vs applied "
-                f"{self.applied_dp * 1e-3:.2f} kPa (resume_tolerance "
-                f"{cfg.resume_tolerance * 1e-3:.2f} kPa; re-enter from valve/applied)"))
+                f"not resuming from {self.state} with safe_state vent (a step of both "
+                "pressures): deactivate and activate"))
+        gap = dp - self.applied_dp
+        if self.state in (RAMPING, SAFE) and abs(gap) > cfg.resume_tolerance:
+            self.state, self.stop_reason, self.ramp = RESUMING, (
+                f"resuming: slewing {self.applied_dp * 1e-3:.2f} kPa -> the commands at "
+                f"{cfg.resume_rate * 1e-3:.0f} kPa/s"), None
+            self._t_write = now
         self.last_stamp_ns = stamp_ns
-        self.state, self.stop_reason, self.ramp = TRACKING, None, None
         self.hold_until = math.inf
+        if self.state == RESUMING:
+            step = cfg.resume_rate * min(max(now - self._t_write, 0.0), MAX_STEP_S)
+            if abs(gap) > step:  # the last step is <= one slew step too
+                self._t_write = now
+                dp = self.applied_dp + math.copysign(step, gap)
+                return Verdict((cfg.p0 + dp, cfg.p0 - dp), "resuming")
+        self.state, self.stop_reason, self.ramp = TRACKING, None, None
         return Verdict((cfg.p0 + dp, cfg.p0 - dp))
 
     def refuse(self, key: str, reason: str, now: float) -> Verdict:
@@ -182,7 +195,7 @@ class ValveGuard:
 
     def watchdog(self, now: float, reason: str) -> bool:
         """No command for the timeout: hold the applied pair for ``hold_s`` (True if entered)."""
-        if self.state != TRACKING:
+        if self.state not in (TRACKING, RESUMING):
             return False
         self.state, self.stop_reason = HOLD, reason
         self.hold_until = now + self.cfg.hold_s

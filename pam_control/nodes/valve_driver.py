@@ -38,6 +38,7 @@ from pam_control.canbus.valve_guard import (
     HOLD,
     IDLE,
     RAMPING,
+    RESUMING,
     SAFE,
     TRACKING,
     GuardConfig,
@@ -98,9 +99,13 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stop_blend_time", 0.15, "S-curve blend of the stop ramp: the rate changes "
               "linearly over this time (about one natural period 2 pi / omega_n of the "
               "joint; 0 = linear ramp)", range=(0.0, 2.0), units="s"),
-    ParamSpec("resume_tolerance", 1000.0, "after a stop (ramping/safe, not latched) a command "
-              "is taken only within this of the applied dP (bumpless re-entry)",
-              range=(0.0, 50e3), units="Pa"),
+    ParamSpec("resume_tolerance", 1000.0, "after an unlatched stop (ramping/safe) commands "
+              "further than this from the applied dP are approached by a slew at "
+              "resume_rate (resuming), closer ones are taken at once", range=(0.0, 50e3),
+              units="Pa"),
+    ParamSpec("resume_rate", 25e3, "slew rate of the applied dP while resuming after an "
+              "unlatched stop (linear: <= stop_max_speed / (stop_dc_gain * 2))",
+              range=(1.0, 1e6), units="Pa/s"),
     ParamSpec("shutdown_ramp_max", 5.0, "longest blocking stop ramp at shutdown (a longer "
               "ramp is compressed in time to fit)", range=(0.0, 30.0), units="s"),
     ParamSpec("command_owner", "", "node name (optionally /namespace/name) allowed to "
@@ -139,6 +144,7 @@ def guard_config(v: dict[str, Any]) -> GuardConfig:
         hold_s=v["watchdog_hold"],
         stop_rate=stop_rate(v["stop_max_speed"], v["stop_dc_gain"], SCURVE_MARGIN),
         stop_blend=v["stop_blend_time"], resume_tolerance=v["resume_tolerance"],
+        resume_rate=v["resume_rate"],
         shutdown_max_s=v["shutdown_ramp_max"])
 
 
@@ -222,6 +228,8 @@ class ValveDriver(ReleasingLifecycleNode):
                 return
         before = guard.state
         verdict = guard.command(msg.fluid_pressure, stamp_ns, now_ns, time.monotonic())
+        if verdict.key == "resuming" and before != "resuming":
+            self._report("resuming", f"resuming after a stop: {guard.stop_reason}")
         if verdict.write is None:
             if verdict.refused:
                 self._refused(verdict.key or "refused", verdict.reason or "")
@@ -233,6 +241,7 @@ class ValveDriver(ReleasingLifecycleNode):
             return
         if before in (HOLD, RAMPING, SAFE):
             self._stop_timer.cancel()
+        if before != TRACKING and guard.state == TRACKING and before != IDLE:
             self.get_logger().info(f"resumed tracking from {before}")
         p1, p2 = verdict.write
         if not self._write(p1, p2, stamp):
@@ -591,7 +600,7 @@ class ValveDriver(ReleasingLifecycleNode):
             return ERROR, self._activate_fault, values
         if guard.latched:
             return ERROR, f"stopped ({guard.state}, latched): {guard.latched}", values
-        if self._active and guard.state in (HOLD, RAMPING, SAFE) and guard.stop_reason:
+        if self._active and guard.state in (HOLD, RAMPING, SAFE, RESUMING) and guard.stop_reason:
             return WARN, f"{guard.state}: {guard.stop_reason}", values
         if new["rejected_stale"]:
             return WARN, "commands rejected", values

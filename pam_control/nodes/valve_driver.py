@@ -229,7 +229,7 @@ class ValveDriver(ReleasingLifecycleNode):
         before = guard.state
         verdict = guard.command(msg.fluid_pressure, stamp_ns, now_ns, time.monotonic())
         if verdict.key == "resuming" and before != "resuming":
-            self._report("resuming", f"resuming after a stop: {guard.stop_reason}")
+            self._report("resuming", f"after a stop, {guard.stop_reason}")
         if verdict.write is None:
             if verdict.refused:
                 self._refused(verdict.key or "refused", verdict.reason or "")
@@ -278,7 +278,7 @@ class ValveDriver(ReleasingLifecycleNode):
         """Write RPDO1 and publish what was applied; a failure starts the controlled stop."""
         try:
             self._valve.write_setpoints(self._bus, p1, p2)
-        except (can.CanError, OSError, CodecError, AttributeError) as exc:
+        except (can.CanError, OSError, CodecError) as exc:
             self.bus_errors += 1
             self._report("bus_error", f"valve RPDO write failed: {exc}: controlled stop", ERROR)
             if self._guard.latched is None:

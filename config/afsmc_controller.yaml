@@ -11,7 +11,8 @@
     tracking_error_limit: 0.35      # [rad], read-only
     saturation_stop: 1.0            # [s], read-only
     stop_speed: 0.5                 # [rad/s], read-only
-    max_joint_speed: 15.0           # [rad/s], read-only
+    max_joint_speed: 60.0            # [rad/s], read-only
+    max_joint_accel: 8000.0          # [rad/s^2], read-only
     implausible_limit: 3            # read-only
     stuck_time: 0.25                # [s], read-only
     stuck_command_change: 15000.0   # [Pa], read-only

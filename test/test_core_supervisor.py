@@ -112,7 +112,8 @@ def test_reentry_after_a_stall_is_bumpless_and_blends_the_reference() -> None:
 
 
 def test_following_error_stop_is_checked_before_the_command_and_ramps() -> None:
-    loop = make_loop(tracking_error_limit=5.0 / DEG, max_joint_speed=1e3, stop_rate=50e3)
+    loop = make_loop(tracking_error_limit=5.0 / DEG, max_joint_speed=1e3, max_joint_accel=1e9,
+                     stop_rate=50e3)
     plant = Plant()
     ticks = run(loop, plant, 0, 100)
     u_last = ticks[-1][1]
@@ -128,7 +129,7 @@ def test_following_error_stop_is_checked_before_the_command_and_ramps() -> None:
 
 
 def test_joint_limit_stop_and_reset_refused_beyond_the_limit() -> None:
-    loop = make_loop(max_joint_speed=1e3)
+    loop = make_loop(max_joint_speed=1e3, max_joint_accel=1e9)
     plant = Plant()
     run(loop, plant, 0, 10)
     assert loop.step(10 * T, 70.0).kind == STOP  # 70 deg > 1 rad
@@ -148,22 +149,36 @@ def test_sustained_saturation_stops_the_loop() -> None:
 
 
 def test_a_single_spike_is_held_and_not_used() -> None:
-    loop = make_loop(max_joint_speed=15.0)
+    loop = make_loop()  # default limits: 8000 rad/s^2 allows 5.7 deg off the extrapolation
     plant = Plant()
     ticks = run(loop, plant, 0, 200)
-    tick = loop.step(200 * T, plant.y[0] + 15.0)  # 15 deg in 5 ms = 3000 deg/s
+    tick = loop.step(200 * T, plant.y[0] + 10.0)  # a 10 deg spike on a 20 deg/s motion
     assert tick.kind == HOLD and tick.u == ticks[-1][1] and tick.fault == "implausible"
     assert loop.counters["implausible"] == 1 and not loop.stopped
     assert loop.step(201 * T, plant.y[0]).kind == COMMAND  # the next sample is used
 
 
+def test_fast_real_motion_is_not_a_spike() -> None:
+    """A joint swinging at 1500 deg/s with 2e5 deg/s^2 (a post-stall transient) is plausible."""
+    loop = make_loop(tracking_error_limit=math.inf, joint_limit=math.inf)
+    y = [80.0 * math.sin(2 * math.pi * 3.0 * k * 0.005) for k in range(200)]  # 1508 deg/s peak
+    kinds = [loop.step(k * T, yk).kind for k, yk in enumerate(y)]
+    assert HOLD not in kinds and loop.counters["implausible"] == 0
+
+
 def test_repeated_spikes_are_a_sensor_fault() -> None:
-    loop = make_loop(max_joint_speed=15.0, implausible_limit=3)
+    """Every other sample 15 deg off: the third spike within 100 ms latches the stop."""
+    loop = make_loop(implausible_limit=3)
     plant = Plant()
     run(loop, plant, 0, 200)
-    kinds = [loop.step((200 + k) * T, 40.0 * (-1) ** k).kind for k in range(3)]
-    assert kinds == [HOLD, HOLD, STOP]
-    assert "sensor implausible" in loop.stop_reason
+    kinds = []
+    for k in range(200, 206):
+        tick = loop.step(k * T, plant.y[0] + (15.0 if k % 2 == 0 else 0.0))
+        kinds.append(tick.kind)
+        if tick.kind == COMMAND:
+            plant.apply(tick.u)
+    assert kinds[:5] == [HOLD, COMMAND, HOLD, COMMAND, STOP]
+    assert "sensor implausible" in loop.stop_reason and "within 100 ms" in loop.stop_reason
 
 
 def test_a_stuck_sensor_under_a_moving_command_stops_the_loop() -> None:

@@ -268,7 +268,8 @@ def _assert_ramp(us: list[float], u_from: float, step: float) -> None:
 
 
 def test_protective_stop_latches_until_reset(ros_context) -> None:
-    r = Rig(ros_context, [("max_joint_speed", 1000.0)])  # isolate the joint-limit criterion
+    # isolate the joint-limit criterion from the plausibility checks
+    r = Rig(ros_context, [("max_joint_speed", 1000.0), ("max_joint_accel", 1e6)])
     try:
         core, store = reference_model(r)
         got = run_samples(r, core, store, 0, 8)
@@ -363,7 +364,7 @@ def test_missed_samples_and_order(rig: Rig) -> None:
 
 def test_tracking_error_limit_latches_before_the_command_goes_out(ros_context) -> None:
     r = Rig(ros_context, [("tracking_error_limit", 0.2), ("saturation_stop", 0.0),
-                          ("max_joint_speed", 1000.0)])
+                          ("max_joint_speed", 1000.0), ("max_joint_accel", 1e6)])
     try:
         r.send_reference(r.origin)
         t = r.origin + 1_000_000

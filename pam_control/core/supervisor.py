@@ -32,6 +32,7 @@ Nothing here imports rclpy.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
@@ -66,6 +67,8 @@ STOP = 2
 SKIP = 3
 """Tick kind: no command for this sample (out of order, non-finite, no reference yet)."""
 
+SPIKE_WINDOW_NS = 100_000_000
+"""``implausible_limit`` spikes within this window [ns] are a sensor fault."""
 _ON_GRID, _OFF_GRID, _REENTER = 0, 1, 2  # sample timing seen by ControlLoop._admit
 
 COUNTERS: tuple[str, ...] = (
@@ -124,9 +127,11 @@ class SupervisorConfig:
     u_limit : float
         Command limit [Pa]; a command at ±u_limit is saturated.
     max_joint_speed : float
-        Fastest physically possible joint speed [rad/s] (``inf``: no spike check).
+        Fastest physically possible joint speed [rad/s].
+    max_joint_accel : float
+        Largest physically possible joint acceleration [rad/s²] (``inf``: no spike check).
     implausible_limit : int
-        Spikes in a row that make a sensor fault (0: never).
+        Spikes within :data:`SPIKE_WINDOW_NS` that make a sensor fault (0: never).
     stuck_time : float
         A bit-identical reading this long [s] while the command moved ... (0: off)
     stuck_command_change : float
@@ -134,7 +139,9 @@ class SupervisorConfig:
     stop_rate : float
         Ramp rate of the command during a stop [Pa/s] (``inf``: step to 0, the old behaviour).
     reentry_blend : float
-        Reference blend after a re-entry or a reset [s] (0: none).
+        Shortest reference blend after a re-entry or a reset [s] (0: none).
+    reentry_speed : float
+        Peak speed of that blend [rad/s]: a larger distance blends for longer.
     """
 
     sample_period: float = 0.005
@@ -145,12 +152,14 @@ class SupervisorConfig:
     tracking_error_limit: float = 0.35
     saturation_stop: float = 1.0
     u_limit: float = 200_000.0
-    max_joint_speed: float = 35.0
+    max_joint_speed: float = 60.0
+    max_joint_accel: float = 8000.0
     implausible_limit: int = 3
     stuck_time: float = 0.25
     stuck_command_change: float = 15_000.0
     stop_rate: float = 50_000.0
     reentry_blend: float = 0.5
+    reentry_speed: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.sample_period > 0.0:
@@ -181,8 +190,8 @@ class SupervisorConfig:
         return cls(sample_period=sample_period, max_sample_gap=1.5 * sample_period,
                    restart_gap=inf, resync_tolerance=0.1 * sample_period, joint_limit=inf,
                    tracking_error_limit=inf, saturation_stop=0.0, u_limit=u_limit,
-                   max_joint_speed=inf, implausible_limit=0, stuck_time=0.0, stop_rate=inf,
-                   reentry_blend=0.0)
+                   max_joint_speed=inf, max_joint_accel=inf, implausible_limit=0,
+                   stuck_time=0.0, stop_rate=inf, reentry_blend=0.0)
 
 
 class Tick:
@@ -252,6 +261,8 @@ class ControlLoop:
         self._u_lim = c.u_limit * KPA_PER_PA
         self._sat_stop_n = round(c.saturation_stop / c.sample_period)
         self._max_step_deg = c.max_joint_speed * DEG_PER_RAD
+        self._max_accel_deg = c.max_joint_accel * DEG_PER_RAD
+        self._reentry_speed_deg = c.reentry_speed * DEG_PER_RAD
         self._stuck_n = round(c.stuck_time / c.sample_period)
         self._stuck_du = c.stuck_command_change * KPA_PER_PA
         self._stop_step = c.stop_rate * KPA_PER_PA * c.sample_period
@@ -264,6 +275,7 @@ class ControlLoop:
         self._u_applied: float | None = None
         self._sat_run = 0
         self._spikes = 0
+        self._spike_stamps: deque[int] = deque()
         self._stuck_y = math.nan
         self._stuck_run = 0
         self._stuck_u_lo = self._stuck_u_hi = 0.0
@@ -272,6 +284,7 @@ class ControlLoop:
         self.stop_angle = math.nan
         self._blend_from = math.nan
         self._blend_t0 = 0
+        self._blend_len = 1
         self._reenter = True
         self.last_y = math.nan
 
@@ -329,6 +342,7 @@ class ControlLoop:
         self.stop_reason = ""
         self._sat_run = 0
         self._spikes = 0
+        self._spike_stamps.clear()
         self._stuck_run = 0
         self._reenter = True
         return None
@@ -465,25 +479,45 @@ class ControlLoop:
         return tick
 
     def _plausibility(self, t_ns: int, y: float, last: int | None) -> bool:
-        """Return True if ``y`` is a spike (not to be used); latches a stop on a sensor fault."""
-        prev = self._hist[1]
-        if prev is not None and last is not None and math.isfinite(self._max_step_deg):
-            dt = (t_ns - prev[0]) * 1e-9
-            if abs(y - prev[1]) > self._max_step_deg * dt + 0.5:
-                self.counters["implausible"] += 1
-                self._spikes += 1
-                limit = self.config.implausible_limit
-                reason = (f"angle jumped {y - prev[1]:+.2f} deg in {dt * 1e3:.1f} ms "
-                          f"(faster than max_joint_speed {self.config.max_joint_speed:g} "
-                          "rad/s)")
-                if limit and self._spikes >= limit and not self._stopped:
-                    self._latch(self.tick, prev[1], f"sensor implausible: {reason}, "
-                                f"{self._spikes} samples in a row")
-                else:
-                    self.tick.fault = "implausible"
-                    self.tick.message = f"sample not used: {reason}"
-                return True
-        self._spikes = 0
+        r"""Return True if ``y`` is a spike (not to be used); latches a stop on a sensor fault.
+
+        A sample is physically impossible when it leaves the band that the fastest possible
+        motion allows around the extrapolation of the last two accepted samples,
+        :math:`|y - (y_1 + v_1 \Delta t)| > a_{max} \Delta t^2 / 2 + 0.5°`, or implies a speed
+        above ``max_joint_speed``. After a gap :math:`\Delta t` grows, and so does the band.
+        """
+        older, prev = self._hist
+        if prev is None or last is None or not math.isfinite(self._max_accel_deg):
+            self._spikes = 0
+            return self._stuck(y)
+        dt = (t_ns - prev[0]) * 1e-9
+        off = 0.0
+        if older is not None and prev[0] > older[0]:
+            v = (prev[1] - older[1]) / ((prev[0] - older[0]) * 1e-9)
+            off = abs(y - (prev[1] + v * dt)) - 0.5 * self._max_accel_deg * dt * dt
+        if off <= 0.5 and abs(y - prev[1]) <= self._max_step_deg * dt + 0.5:
+            return self._stuck(y)
+        self.counters["implausible"] += 1
+        spikes = self._spike_stamps
+        spikes.append(t_ns)
+        while spikes and t_ns - spikes[0] > SPIKE_WINDOW_NS:
+            spikes.popleft()
+        self._spikes = len(spikes)
+        reason = (f"angle jumped {y - prev[1]:+.2f} deg in {dt * 1e3:.1f} ms (beyond "
+                  f"max_joint_accel {self.config.max_joint_accel:g} rad/s^2 / "
+                  f"max_joint_speed {self.config.max_joint_speed:g} rad/s)")
+        limit = self.config.implausible_limit
+        if limit and self._spikes >= limit and not self._stopped:
+            self._latch(self.tick, prev[1], f"sensor implausible: {reason}; "
+                        f"{self._spikes} implausible samples within "
+                        f"{SPIKE_WINDOW_NS * 1e-6:.0f} ms")
+        else:
+            self.tick.fault = "implausible"
+            self.tick.message = f"sample not used: {reason}"
+        return True
+
+    def _stuck(self, y: float) -> bool:
+        """Latch a stop if the reading has not changed by a bit while the command moved."""
         if self._stuck_n:
             u = self._u_last
             if y == self._stuck_y:
@@ -518,11 +552,14 @@ class ControlLoop:
         if self._blend_ns and abs(y_ref - y) > 1e-9:
             self._blend_from = y
             self._blend_t0 = t_ns
+            # smoothstep peaks at 1.5x its mean speed
+            self._blend_len = max(self._blend_ns,
+                                  round(1.5 * abs(y_ref - y) / self._reentry_speed_deg * 1e9))
 
     def _blend(self, t_ns: int, y_now: float, y_next: float) -> tuple[float, float]:
         """Smoothstep blend from the re-entry angle into the reference."""
         def w(t: int) -> float:
-            x = min(1.0, max(0.0, (t - self._blend_t0) / self._blend_ns))
+            x = min(1.0, max(0.0, (t - self._blend_t0) / self._blend_len))
             return x * x * (3.0 - 2.0 * x)
         w_now, w_next = w(t_ns), w(t_ns + self._period_ns)
         if w_now >= 1.0:
@@ -591,12 +628,16 @@ SUPERVISOR_PARAMS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec("stop_speed", 0.5, "Speed bound of a controlled stop: the command ramps to "
               "dP = 0 at stop_speed / DC gain of the model, so the equilibrium angle the "
-              "joint follows moves no faster than this", units="rad/s", range=(0.01, 5.0),
-              read_only=True),
-    ParamSpec("max_joint_speed", 15.0, "Plausibility: a sample implying a faster joint "
+              "joint follows moves no faster than this; also the peak speed of the reference "
+              "blend after a re-entry", units="rad/s", range=(0.01, 5.0), read_only=True),
+    ParamSpec("max_joint_speed", 60.0, "Plausibility: a sample implying a faster joint "
               "motion (+0.5 deg) is a spike and is not used", units="rad/s",
               range=(0.1, 1000.0), read_only=True),
-    ParamSpec("implausible_limit", 3, "Spikes in a row that are a sensor fault "
+    ParamSpec("max_joint_accel", 8000.0, "Plausibility: a sample off the extrapolation of the "
+              "last two by more than max_joint_accel dt^2 / 2 (+0.5 deg) is a spike (the rig's "
+              "largest acceleration, full dP on Table 1, is ~5500 rad/s^2)", units="rad/s^2",
+              range=(1.0, 1e6), read_only=True),
+    ParamSpec("implausible_limit", 3, "Spikes within 100 ms that are a sensor fault "
               "(protective stop)", range=(1, 1000), read_only=True),
     ParamSpec("stuck_time", 0.25, "Plausibility: a bit-identical angle for this long while "
               "the command moves by more than stuck_command_change is a stuck sensor "
@@ -633,17 +674,21 @@ def supervisor_config(values: Mapping[str, Any]) -> SupervisorConfig:
     den = 1.0 + sum(values["model.a"])
     dc_gain = abs(sum(values["model.b"]) / den) if den != 0.0 else math.inf
     rate_kpa = values["stop_speed"] * DEG_PER_RAD / dc_gain if dc_gain > 0.0 else math.inf
-    return SupervisorConfig.from_values({**values, "stop_rate": rate_kpa * PA_PER_KPA})
+    return SupervisorConfig.from_values({**values, "stop_rate": rate_kpa * PA_PER_KPA,
+                                         "reentry_speed": values["stop_speed"]})
 
 
 def loop_status(loop: ControlLoop, since: Mapping[str, int], *, sample_age: float,
                 sample_timeout: float, latency_p99_ms: float, latency_warn_ms: float,
-                joint: str, joints_seen: list[str]) -> tuple[str, str]:
+                joint: str, joints_seen: list[str], valve_age: float = math.nan,
+                valve_state: str = "unknown") -> tuple[str, str]:
     """Return the loop's ``/diagnostics`` level (``OK``, ``WARN``, ``ERROR``) and message.
 
     ``since`` holds the counter increments since the last report; the worst condition wins:
     a latched stop, samples for another joint only, no samples for ``sample_timeout`` [s],
-    non-finite samples; then no or stale reference, spikes, latency, missed samples.
+    commands going out while the valve driver has not reported for ``sample_timeout``
+    (``valve_age`` [s]; never heard of: NaN), non-finite samples; then a valve driver that holds
+    or ramps, no or stale reference, spikes, latency, missed samples.
     """
     if loop.stopped:
         return "ERROR", f"protective stop latched ({loop.stop_reason}): call ~/reset"
@@ -652,8 +697,14 @@ def loop_status(loop: ControlLoop, since: Mapping[str, int], *, sample_age: floa
                          "joint_name (config/joint.yaml)")
     if loop.counters["samples"] and sample_age > sample_timeout:
         return "ERROR", f"no joint_states for {sample_age:.2f} s: no command"
+    if since["commands"] and not valve_age <= sample_timeout:
+        age = "never" if math.isnan(valve_age) else f"for {valve_age:.2f} s"
+        return "ERROR", (f"valve driver silent ({age}: no valve/applied or valve/state) while "
+                         "commands go out: is valve_driver running and active?")
     if since["nonfinite"]:
         return "ERROR", f"{since['nonfinite']} non-finite samples: no command for them"
+    if valve_state.split(":", 1)[0] in ("hold", "ramping", "safe"):
+        return "WARN", f"valve driver not tracking: {valve_state}"
     if since["no_reference"]:
         return "WARN", "no reference: no command (valve driver holds P0)"
     if since["reference_stale"]:

@@ -76,7 +76,9 @@ class RunConfig:
             # 50 Hz is plenty for plots and the true-angle metrics, and keeps 200 Hz of
             # non-hot-path work off the executor the control loop runs on
             "fake_hardware": {**common_can, "preset": self.preset, "true_state_period": 0.02},
-            "valve_driver": {**common_can, "autostart": False},
+            # one owner of the valves: the graph's controller (the identify tool sets itself)
+            "valve_driver": {**common_can, "autostart": False,
+                             "command_owner": "afsmc_controller"},
             "angle_sensor": {**common_can, "autostart": False},
             "reference_generator": {
                 "trajectory": self.trajectory, "frequency": self.frequency,

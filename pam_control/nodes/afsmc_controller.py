@@ -21,7 +21,7 @@ from typing import Any
 
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -38,13 +38,15 @@ from pam_control.core.supervisor import (
     loop_status,
     supervisor_config,
 )
-from pam_control.core.units import DEG_PER_RAD, PA_PER_KPA
+from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
+from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM
 from pam_control.nodes.runtime import run_node
 
 NODE_NAME = "afsmc_controller"
+VALVE_TRACKING = ("tracking", "idle")
+"""``valve/state`` values in which the valves follow this node's commands."""
 
 
 
@@ -114,6 +116,11 @@ class AfsmcController(Node):
         self._state_pub = self.create_publisher(Float64MultiArray, "~/state", QOS_STREAM)
         self.create_subscription(JointTrajectory, "reference", self._on_reference, QOS_STREAM)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, QOS_CONTROL)
+        self._valve_state = "unknown"
+        self._valve_tracking = True
+        self._valve_rx = math.nan
+        self.create_subscription(String, "valve/state", self._on_valve_state, QOS_LATCHED)
+        self.create_subscription(FluidPressure, "valve/applied", self._on_applied, QOS_STREAM)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.diagnostics = Diagnostics(self, self._fill_diagnostics, hardware_id=self._joint)
 
@@ -201,6 +208,18 @@ class AfsmcController(Node):
         self.diagnostics.fault(key, message, level=level)
 
     # ------------------------------------------------------------------ other I/O
+    def _on_valve_state(self, msg: String) -> None:
+        """Track the valve driver's state: anything but tracking means it holds or ramps."""
+        self._valve_state = msg.data
+        self._valve_rx = time.monotonic()
+        self._valve_tracking = msg.data.split(":", 1)[0] in VALVE_TRACKING
+
+    def _on_applied(self, msg: FluidPressure) -> None:
+        """Take what the valves applied [Pa]; while not tracking, the loop continues from it."""
+        self._valve_rx = time.monotonic()
+        if not self._valve_tracking:
+            self.loop.valve_feedback(msg.fluid_pressure * KPA_PER_PA, tracking=False)
+
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:
             window = window_from_trajectory(msg, self._joint)
@@ -263,12 +282,14 @@ class AfsmcController(Node):
             "latency_max_ms": lat["max"], "latency_n": lat["n"],
             "saturation_share": c["saturated"] / max(c["commands"], 1),
             "callback_command_p50_us": cost["p50"], "callback_command_p99_us": cost["p99"],
+            "valve_state": self._valve_state,
         }
         level, message = loop_status(
             self.loop, since, sample_age=time.monotonic() - self._last_rx,
             sample_timeout=self.params["sample_timeout"], latency_p99_ms=lat["p99"],
             latency_warn_ms=self.params["latency_warn"] * 1e3, joint=self._joint,
-            joints_seen=self._joints_seen)
+            joints_seen=self._joints_seen, valve_age=time.monotonic() - self._valve_rx,
+            valve_state=self._valve_state)
         return LEVELS[level], message, values
 
 

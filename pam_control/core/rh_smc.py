@@ -1,0 +1,746 @@
+r"""Receding-horizon sliding-mode law (RH-SMC / RH-AFSMC): the paper's law as its limiting case.
+
+Not the paper's law: a generalisation of Eq. 16 that never inverts the ARX model's sampling
+zero and knows the rig's regulator timing. Derivation: ``msg_docs/control_law.md`` §11.
+
+Units are Table 1's: angles [deg], commands :math:`u = \Delta P` [kPa], sample time T [s].
+
+Model used for prediction (Eq. 9 behind the regulators):
+
+.. math::
+    y_{k+1} &= -\sum_{i=1}^{n} a_i y_{k+1-i} + \sum_{j=1}^{m} b_j v_{k+1-j} + p  && [\text{deg}]\\
+    v_k &= \lambda v_{k-1} + g\,(u_{k-d} + u_{k-d-1})  \quad (\tau_v > 0),
+    \qquad v_k = u_{k-d} \quad (\tau_v = 0)                                    && [\text{kPa}]
+
+with :math:`d = \mathrm{round}(T_d/T)` samples of regulator dead time and the Tustin form of
+the lag :math:`1/(\tau_v s + 1)`, :math:`\lambda = (2\tau_v - T)/(2\tau_v + T)`,
+:math:`g = T/(2\tau_v + T)`; :math:`p = \hat p_k + \delta_k` is the fuzzy estimate (Eq. 20)
+plus the hand-over bias, held constant over the horizon.
+
+Law at tick k, after measuring :math:`y_k`:
+
+1. (optional observer, gain :math:`\ell \in (0, 1]`) :math:`\hat y_k = \hat y^-_k +
+   \ell (y_k - \hat y^-_k)`, :math:`\hat y^-_k` the one-step model prediction; :math:`\ell = 1`
+   is no filter (:math:`\hat y_k = y_k`).
+2. :math:`e_k = y^*_k - \hat y_k`, :math:`s_k = e_k + \alpha e_{k-1}` (Eq. 10);
+   :math:`D_k = \Pi_{[-\bar D, \bar D]}(D_{k-1} - \varphi s_k W(\cdot))` (Eq. 21 with a box
+   projection, frozen while the command is clipped and the update pushes it further out);
+   :math:`\hat p_k = D_k^T W(s_k)`.
+3. Free response :math:`\hat s^0_{k+j}` (commands held at :math:`u_{k-1}`), references
+   extrapolated linearly, :math:`y^*_{k+j} = y^*_k + j (y^*_{k+1} - y^*_k)`.
+4. Moves :math:`\Delta u = (\Delta u_k, \dots, \Delta u_{k+M-1})` (held after the last) minimise
+
+   .. math::
+       J = \sum_{i=1}^{H} \big(\hat s_{k+d+i} - (1+K_{sw})^{-i} \hat s^0_{k+d}\big)^2
+           + \rho\, b_1^2 \sum_{l=0}^{M-1} \Delta u_{k+l}^2,
+
+   i.e. the reaching law (Eq. 13) over H samples after the dead time. Only the first move is
+   applied: :math:`u_k = \mathrm{sat}(u_{k-1} + K^T(\hat s^0 - c\,\hat s^0_{k+d}))`, K the
+   first row of :math:`(G^T G + \rho b_1^2 I)^{-1} G^T` (precomputed).
+
+With H = M = 1, :math:`\rho = 0`, :math:`\ell = 1`, :math:`T_d = \tau_v = 0` this is Eq. 16
+exactly (``test_core_rh_smc.py`` checks it to 1e-9 against :func:`make_afsmc`/:func:`make_smc`).
+Causal, pure Python, never imports rclpy.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_control.core.arx import TABLE1_A, TABLE1_B, ArxModel, as_finite, as_finite_vector
+from pam_control.core.controllers import (
+    DEFAULT_ALPHA,
+    DEFAULT_BUMPLESS_TAU,
+    DEFAULT_DT,
+    DEFAULT_PHI,
+    DEFAULT_U_MAX,
+    DEFAULT_U_MIN,
+    NonFiniteMeasurementError,
+    _check_inputs,
+)
+from pam_control.core.fuzzy import FuzzySystem
+
+__all__ = [
+    "PARAMETERS",
+    "ParamInfo",
+    "RecedingHorizonSMC",
+    "make_rh_afsmc",
+    "make_rh_smc",
+]
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    """One parameter of the law, for building ROS ParamSpecs (plain data).
+
+    Attributes
+    ----------
+    name : str
+        Constructor keyword (and suggested ROS parameter name).
+    default : float | int | str
+        Default value.
+    description : str
+        One line.
+    unit : str
+        Unit ("-" if dimensionless).
+    low, high : float
+        Allowed range (inclusive unless ``open_low``/``open_high``).
+    open_low, open_high : bool
+        Whether the bound itself is excluded.
+    """
+
+    name: str
+    default: float | int | str
+    description: str
+    unit: str
+    low: float
+    high: float
+    open_low: bool = False
+    open_high: bool = False
+
+    def check(self, value: Any) -> float:
+        """Return ``value`` as float, or raise ``ValueError`` naming the parameter."""
+        x = as_finite(self.name, value) if not (
+            isinstance(value, (int, float)) and math.isinf(value) and math.isinf(self.high)
+        ) else float(value)
+        lo_ok = x > self.low if self.open_low else x >= self.low
+        hi_ok = x < self.high if self.open_high else x <= self.high
+        if not (lo_ok and hi_ok):
+            lb = "(" if self.open_low else "["
+            hb = ")" if self.open_high else "]"
+            raise ValueError(
+                f"{self.name} must be in {lb}{self.low}, {self.high}{hb} {self.unit}, got {x!r}"
+            )
+        return x
+
+
+DEFAULT_HORIZON = 12
+DEFAULT_MOVES = 2
+DEFAULT_MOVE_PENALTY = 0.5
+DEFAULT_K_SW_RH = 0.5
+DEFAULT_D_BOUND = 2.0
+DEFAULT_FILTER_GAIN = 1.0
+
+PARAMETERS: tuple[ParamInfo, ...] = (
+    ParamInfo("dead_time", 0.0, "regulator dead time T_d (rounded to samples)", "s", 0.0, 0.5),
+    ParamInfo("lag_tau", 0.0, "regulator first-order lag tau_v (0: none)", "s", 0.0, 1.0),
+    ParamInfo("dt", DEFAULT_DT, "sample time T", "s", 0.0, 1.0, open_low=True),
+    ParamInfo("k_sw", DEFAULT_K_SW_RH, "reaching-law gain K_sw (rate 1/(1+K_sw))", "-", 0.0,
+              1e3, open_low=True),
+    ParamInfo("alpha", DEFAULT_ALPHA, "sliding-surface coefficient alpha (Eq. 10)", "-", 0.0,
+              1.0, open_low=True, open_high=True),
+    ParamInfo("phi", DEFAULT_PHI, "adaptation rate phi (Eq. 21; adaptive form only)", "-",
+              0.0, 10.0, open_low=True),
+    ParamInfo("horizon", DEFAULT_HORIZON, "prediction horizon H after the dead time", "samples",
+              1, 200),
+    ParamInfo("moves", DEFAULT_MOVES, "control moves M (1 <= M <= H)", "samples", 1, 200),
+    ParamInfo("move_penalty", DEFAULT_MOVE_PENALTY,
+              "penalty rho on command moves, J += rho b1^2 sum du^2", "-", 0.0, 1e6),
+    ParamInfo("d_bound", DEFAULT_D_BOUND, "box bound on each fuzzy consequent |D_i|", "deg",
+              0.0, math.inf, open_low=True),
+    ParamInfo("filter_gain", DEFAULT_FILTER_GAIN,
+              "observer gain l on the measured angle (1: no filter)", "-", 0.0, 1.0,
+              open_low=True),
+    ParamInfo("u_min", DEFAULT_U_MIN, "lower command limit", "kPa", -1e4, 1e4),
+    ParamInfo("u_max", DEFAULT_U_MAX, "upper command limit", "kPa", -1e4, 1e4),
+    ParamInfo("bumpless_tau", DEFAULT_BUMPLESS_TAU, "decay time of the hand-over bias", "s",
+              0.0, 100.0, open_low=True),
+    ParamInfo("update_weights", "previous",
+              "Eq. 21 weights: 'previous' (W(s_k-1), Lyapunov-safe) or 'current' (printed)",
+              "-", math.nan, math.nan),
+)
+"""The law's parameters: name, default, description, unit, range (plus ``a``, ``b``: ARX)."""
+
+_INFO = {p.name: p for p in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class _Timing:
+    d: int
+    lag: bool
+    lam: float
+    g: float
+
+
+def _timing(dead_time: float, lag_tau: float, dt: float) -> _Timing:
+    d = int(round(dead_time / dt))
+    if lag_tau > 0.0:
+        return _Timing(d, True, (2.0 * lag_tau - dt) / (2.0 * lag_tau + dt), dt / (2.0 * lag_tau + dt))
+    return _Timing(d, False, 0.0, 1.0)
+
+
+def predict_outputs(
+    a: Sequence[float],
+    b: Sequence[float],
+    tm: _Timing,
+    ys: Sequence[float],
+    vs: Sequence[float],
+    us: Sequence[float],
+    u_hold: float,
+    p: float,
+    steps: int,
+) -> list[float]:
+    r"""Model outputs :math:`\hat y_{k+1}, \dots, \hat y_{k+steps}` with commands held at ``u_hold``.
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        ARX coefficients (n, m).
+    tm : _Timing
+        Dead-time samples and lag coefficients.
+    ys : sequence of float
+        :math:`(y_k, y_{k-1}, \dots, y_{k-n+1})` [deg], newest first.
+    vs : sequence of float
+        Effective (post-regulator) inputs :math:`(v_{k-1}, \dots, v_{k-m})` [kPa].
+    us : sequence of float
+        Commands :math:`(u_{k-1}, \dots, u_{k-d-1})` [kPa] (length d + 1).
+    u_hold : float
+        :math:`u_{k+l}` for every l >= 0 [kPa].
+    p : float
+        Constant equation-error disturbance [deg].
+    steps : int
+        Number of predicted samples.
+    """
+    n, m, d = len(a), len(b), tm.d
+    yh = list(ys)
+    vh = list(vs)
+    out: list[float] = []
+    lam, g, lag = tm.lam, tm.g, tm.lag
+    for j in range(steps):
+        ua = us[d - j - 1] if j < d else u_hold  # u_{k+j-d}
+        if lag:
+            ub = us[d - j] if j <= d else u_hold  # u_{k+j-d-1}
+            v = lam * vh[0] + g * (ua + ub)
+        else:
+            v = ua
+        vh = [v, *vh[:-1]]
+        acc = p
+        for i in range(n):
+            acc -= a[i] * yh[i]
+        for i in range(m):
+            acc += b[i] * vh[i]
+        yh = [acc, *yh[:-1]]
+        out.append(acc)
+    return out
+
+
+class RecedingHorizonSMC:
+    r"""Receding-horizon form of the paper's (A)FSMC (module docstring for the equations).
+
+    Same interface as :class:`~pam_control.core.controllers.SlidingModeController`:
+    ``step(y, y_ref_now, y_ref_next) -> u`` (deg in, kPa out; compute-then-commit), ``reset``,
+    ``handover``, ``resync`` and the read-only ``e, s, p_hat, u, u_min, u_max, saturated,
+    adaptive, D, model``.
+
+    Parameters
+    ----------
+    a, b : sequence of float
+        ARX model (Eq. 9) [-], [deg/kPa]; ``b[0] != 0``.
+    dead_time, lag_tau : float
+        Regulator dead time [s] (rounded to samples) and lag [s] (0: none).
+    dt : float
+        Sample time [s].
+    k_sw, alpha, phi : float
+        Reaching gain, surface coefficient, adaptation rate (Table 2 meaning).
+    adaptive : bool
+        Fuzzy estimate on (RH-AFSMC) or :math:`\hat p = 0` (RH-SMC).
+    horizon, moves : int
+        H (samples after the dead time) and M (1 <= M <= H).
+    move_penalty : float
+        :math:`\rho` >= 0: weight :math:`\rho b_1^2` on each squared move.
+    d_bound : float
+        Box bound :math:`\bar D` [deg] on every consequent (``math.inf``: none).
+    filter_gain : float
+        Observer gain :math:`\ell \in (0, 1]` (1: measured angle used as is).
+    u_min, u_max : float
+        Command limits [kPa].
+    fuzzy : FuzzySystem, optional
+        Memberships (default Eq. 37).
+    d0 : sequence of float, optional
+        Initial consequents [deg] (default zeros).
+    bumpless_tau : float
+        Decay time [s] of the hand-over bias.
+    update_weights : {"previous", "current"}
+        Weights in Eq. 21: :math:`W(s_{k-1})` (default; Lyapunov-safe, §9) or :math:`W(s_k)`.
+    freeze_on_saturation : bool
+        Skip the update while the last command was clipped and it would push further out.
+
+    Raises
+    ------
+    ValueError
+        For any parameter outside its range (the message names it).
+    """
+
+    def __init__(
+        self,
+        *,
+        a: Sequence[float] = TABLE1_A,
+        b: Sequence[float] = TABLE1_B,
+        dead_time: float = 0.0,
+        lag_tau: float = 0.0,
+        dt: float = DEFAULT_DT,
+        k_sw: float = DEFAULT_K_SW_RH,
+        alpha: float = DEFAULT_ALPHA,
+        phi: float = DEFAULT_PHI,
+        adaptive: bool = True,
+        horizon: int = DEFAULT_HORIZON,
+        moves: int = DEFAULT_MOVES,
+        move_penalty: float = DEFAULT_MOVE_PENALTY,
+        d_bound: float = DEFAULT_D_BOUND,
+        filter_gain: float = DEFAULT_FILTER_GAIN,
+        u_min: float = DEFAULT_U_MIN,
+        u_max: float = DEFAULT_U_MAX,
+        fuzzy: FuzzySystem | None = None,
+        d0: Sequence[float] | None = None,
+        bumpless_tau: float = DEFAULT_BUMPLESS_TAU,
+        update_weights: str = "previous",
+        freeze_on_saturation: bool = True,
+    ) -> None:
+        if not isinstance(adaptive, (bool, np.bool_)):
+            raise ValueError(f"adaptive must be a bool, got {adaptive!r}")
+        if not isinstance(freeze_on_saturation, (bool, np.bool_)):
+            raise ValueError(f"freeze_on_saturation must be a bool, got {freeze_on_saturation!r}")
+        if update_weights not in ("current", "previous"):
+            raise ValueError(
+                f"update_weights must be 'current' or 'previous', got {update_weights!r}"
+            )
+        self._adaptive = bool(adaptive)
+        self._freeze = bool(freeze_on_saturation)
+        self._lagged = update_weights == "previous"
+        self._update_weights = update_weights
+        self._model = ArxModel(a, b)
+        self._a = self._model.a
+        self._b = self._model.b
+        if self._b[0] == 0.0:
+            raise ValueError("b[0] (b1) must be non-zero (allowed: b1 != 0), got 0.0")
+        self._dt = _INFO["dt"].check(dt)
+        self._dead_time = _INFO["dead_time"].check(dead_time)
+        self._lag_tau = _INFO["lag_tau"].check(lag_tau)
+        self._k_sw = _INFO["k_sw"].check(k_sw)
+        self._alpha = _INFO["alpha"].check(alpha)
+        self._phi = _INFO["phi"].check(phi) if self._adaptive else math.nan
+        for name, val in (("horizon", horizon), ("moves", moves)):
+            if isinstance(val, bool) or not isinstance(val, (int, np.integer)):
+                raise ValueError(f"{name} must be an integer, got {val!r}")
+            _INFO[name].check(val)
+        self._h = int(horizon)
+        self._mv = int(moves)
+        if self._mv > self._h:
+            raise ValueError(f"moves must be <= horizon ({self._h}), got {self._mv}")
+        self._rho = _INFO["move_penalty"].check(move_penalty)
+        self._d_bound = _INFO["d_bound"].check(d_bound)
+        self._ell = _INFO["filter_gain"].check(filter_gain)
+        lo = _INFO["u_min"].check(u_min)
+        hi = _INFO["u_max"].check(u_max)
+        if not lo < hi:
+            raise ValueError(f"u_min must be < u_max (allowed: u_min < u_max), got {lo!r} >= {hi!r}")
+        self._u_min, self._u_max = lo, hi
+        self._bumpless_tau = _INFO["bumpless_tau"].check(bumpless_tau)
+        self._bias_decay = math.exp(-self._dt / self._bumpless_tau)
+        if fuzzy is not None and not isinstance(fuzzy, FuzzySystem):
+            raise ValueError(f"fuzzy must be a FuzzySystem or None, got {fuzzy!r}")
+        self._fuzzy = fuzzy if fuzzy is not None else FuzzySystem()
+        nr = self._fuzzy.n_rules
+        self._d0 = [0.0] * nr if d0 is None else list(as_finite_vector("d0", d0, length=nr))
+        self._d0 = [min(max(x, -self._d_bound), self._d_bound) for x in self._d0]
+        self._weights = self._fuzzy.weights_list
+        self._tm = _timing(self._dead_time, self._lag_tau, self._dt)
+        self._c = 1.0 / (1.0 + self._k_sw)
+        self._gain, self._bias_den = self._design()
+        self.reset()
+
+    # ---------------------------------------------------------------- design
+    def _design(self) -> tuple[tuple[float, ...], float]:
+        """First row K of the unconstrained RH solution; bias sensitivity of the move."""
+        a, b, tm = self._a, self._b, self._tm
+        n, m, d, h = len(a), len(b), self._tm.d, self._h
+        steps = d + h
+        zeros_y, zeros_v, zeros_u = [0.0] * n, [0.0] * m, [0.0] * (d + 1)
+        step = [0.0, *predict_outputs(a, b, tm, zeros_y, zeros_v, zeros_u, 1.0, 0.0, steps)]
+        # G[i, l]: response of s_{k+d+1+i} to a unit move at k+l (s = -(y + alpha y_prev)).
+        g = np.zeros((h, self._mv))
+        for i in range(h):
+            j = d + 1 + i
+            for col in range(self._mv):
+                jj = j - col
+                y1 = step[jj] if jj >= 0 else 0.0
+                y0 = step[jj - 1] if jj - 1 >= 0 else 0.0
+                g[i, col] = y1 + self._alpha * y0
+        lam = self._rho * b[0] ** 2
+        mat = g.T @ g + lam * np.eye(self._mv)
+        gain_rows = np.linalg.solve(mat, g.T)
+        k = tuple(float(x) for x in gain_rows[0])
+        # Sensitivity of K^T (s0 - c^i s0_d) to a unit constant disturbance p.
+        pr = [0.0, *predict_outputs(a, b, tm, zeros_y, zeros_v, zeros_u, 0.0, 1.0, steps)]
+        ps = [pr[j] + self._alpha * (pr[j - 1] if j >= 1 else 0.0) for j in range(steps + 1)]
+        den = 0.0
+        for i in range(h):
+            den += k[i] * (-ps[d + 1 + i] + self._c ** (i + 1) * ps[d])
+        return k, den
+
+    # ----------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Initial state: no history, :math:`D = D_0`, zero bias, regulators at rest."""
+        n, m, d = len(self._a), len(self._b), self._tm.d
+        self._started = False
+        self._yh = [0.0] * n  # (filtered) outputs y_{k-1} ... y_{k-n}
+        self._vh = [0.0] * m  # effective inputs v_{k-1} ... v_{k-m}
+        self._uh = [0.0] * (d + 1)  # commands u_{k-1} ... u_{k-d-1}
+        self._e_prev = 0.0
+        self._d = list(self._d0)
+        self._w_prev: list[float] | None = None
+        self._e = 0.0
+        self._s = 0.0
+        self._p_hat = 0.0
+        self._p_prev = 0.0
+        self._bias = 0.0
+        self._u = 0.0
+        self._u_unsat = 0.0
+        self._match_pending = False
+
+    def handover(self, y_past: Sequence[float], e_prev: float, u_past: Sequence[float]) -> None:
+        r"""Take over the loop from another controller without a jump in the command.
+
+        Histories come from the loop record; the regulator model is re-run over the recorded
+        commands (padded with the oldest one: a command held before the record started);
+        :math:`D` restarts at :math:`D_0`. The next :meth:`step` picks a one-shot bias
+        :math:`\delta` (a constant disturbance in the prediction) so that its move is zero,
+        :math:`u_k = u_{k-1}`; :math:`\delta` then decays with ``bumpless_tau``.
+
+        Parameters
+        ----------
+        y_past : sequence of float
+            Measured outputs, newest first :math:`(y_{k-1}, y_{k-2}, \dots)` [deg].
+        e_prev : float
+            Last tracking error :math:`e_{k-1}` [deg].
+        u_past : sequence of float
+            Applied commands, newest first :math:`(u_{k-1}, \dots)` [kPa].
+        """
+        y_raw = list(as_finite_vector("y_past", y_past))
+        u_raw = list(as_finite_vector("u_past", u_past))
+        e_f = as_finite("e_prev", e_prev)
+        n, m, d = len(self._a), len(self._b), self._tm.d
+        self.reset()
+        yh = (y_raw + [y_raw[-1]] * n)[:n]
+        # Replay the regulator model over the record, oldest first.
+        depth = d + 1 + m + (int(math.ceil(5.0 * self._lag_tau / self._dt)) if self._tm.lag else 0)
+        us = (u_raw + [u_raw[-1]] * depth)[:depth]  # newest first
+        seq = list(reversed(us))  # oldest first
+        v = seq[0]
+        vs_old: list[float] = []
+        for idx in range(len(seq)):
+            ua = seq[idx - d] if idx - d >= 0 else seq[0]
+            if self._tm.lag:
+                ub = seq[idx - d - 1] if idx - d - 1 >= 0 else seq[0]
+                v = self._tm.lam * v + self._tm.g * (ua + ub)
+            else:
+                v = ua
+            vs_old.append(v)
+        self._vh = list(reversed(vs_old))[:m]
+        self._uh = us[: d + 1]
+        self._yh = yh
+        self._y_meas_prev = yh[0]
+        self._e_prev = e_f
+        self._e = e_f
+        self._u = u_raw[0]
+        self._u_unsat = u_raw[0]
+        self._started = True
+        self._match_pending = True
+
+    def resync(self, y_prev: float, e_prev: float) -> None:
+        r"""Put the last output and error back on the nominal grid (keeps D, bias, u).
+
+        Parameters
+        ----------
+        y_prev : float
+            :math:`y(t_k - T)` [deg]; the (filtered) newest output is shifted by the same
+            correction.
+        e_prev : float
+            :math:`y^*(t_k - T) - y(t_k - T)` [deg].
+        """
+        y_f = as_finite("y_prev", y_prev)
+        e_f = as_finite("e_prev", e_prev)
+        if not self._started:
+            return
+        if self._ell == 1.0:
+            self._yh = [y_f, *self._yh[1:]]
+            self._e_prev = e_f
+        else:
+            delta = y_f - self._y_meas_prev
+            self._yh = [self._yh[0] + delta, *self._yh[1:]]
+            self._e_prev = self._e_prev - delta
+        self._y_meas_prev = y_f
+
+    # ------------------------------------------------------------------ step
+    def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
+        r"""One control period: measure :math:`y_k` [deg], return the applied :math:`u_k` [kPa].
+
+        Raises
+        ------
+        NonFiniteMeasurementError
+            If an input is NaN or infinite, or the command would not be finite (state
+            unchanged).
+        """
+        if not (math.isfinite(y) and math.isfinite(y_ref_now) and math.isfinite(y_ref_next)):
+            _check_inputs(y, y_ref_now, y_ref_next)
+        a, b, tm = self._a, self._b, self._tm
+        n, m, d, h = len(a), len(b), tm.d, self._h
+        alpha, c = self._alpha, self._c
+        if self._started:
+            yh = self._yh
+            e_prev = self._e_prev
+        else:
+            yh = [y] * n
+            e_prev = 0.0
+        # 1. observer
+        if self._ell == 1.0 or not self._started:
+            y_f = y
+        else:
+            acc = self._p_prev + self._bias_used
+            for i in range(n):
+                acc -= a[i] * yh[i]
+            for i in range(m):
+                acc += b[i] * self._vh[i]
+            y_f = acc + self._ell * (y - acc)
+        # 2. surface, adaptation, estimate
+        e = y_ref_now - y_f
+        s = e + alpha * e_prev
+        if self._adaptive:
+            w = self._weights(s)
+            if self._freeze and (
+                (s > 0.0 and self._u_unsat > self._u) or (s < 0.0 and self._u_unsat < self._u)
+            ):
+                d_new = self._d
+            else:
+                wu = self._w_prev if self._lagged else w
+                if wu is None:
+                    d_new = self._d
+                else:
+                    k = self._phi * s
+                    bound = self._d_bound
+                    d_new = [min(max(di - k * wi, -bound), bound) for di, wi in zip(self._d, wu)]
+            p_hat = 0.0
+            for di, wi in zip(d_new, w):
+                p_hat += di * wi
+        else:
+            w = None
+            d_new = self._d
+            p_hat = 0.0
+        bias = self._bias
+        # 3. free response of the sliding variable
+        ys = [y_f, *yh[: n - 1]]
+        u_hold = self._uh[0]
+        pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, p_hat + bias, d + h)
+        dr = y_ref_next - y_ref_now
+        # s0_{k+j}, j = d .. d+h
+        if d == 0:
+            s_d = s
+            e_last = e
+        else:
+            e_dm1 = (y_ref_now + (d - 1) * dr) - (pred[d - 2] if d >= 2 else y_f)
+            e_last = (y_ref_now + d * dr) - pred[d - 1]
+            s_d = e_last + alpha * e_dm1
+        du = 0.0
+        ci = 1.0
+        gain = self._gain
+        for i in range(h):
+            j = d + 1 + i
+            e_j = (y_ref_now + j * dr) - pred[j - 1]
+            ci *= c
+            du += gain[i] * (e_j + alpha * e_last - ci * s_d)
+            e_last = e_j
+        if self._match_pending and self._bias_den != 0.0:
+            bias -= du / self._bias_den
+            du = 0.0
+        u_raw = u_hold + du
+        if not math.isfinite(u_raw):
+            raise NonFiniteMeasurementError(
+                f"command is not finite (u = {u_raw!r}) for y={y!r}, "
+                f"y_ref_now={y_ref_now!r}, y_ref_next={y_ref_next!r}"
+            )
+        u = self._u_max if u_raw > self._u_max else (self._u_min if u_raw < self._u_min else u_raw)
+        # effective input v_k of the applied command
+        ua = u if d == 0 else self._uh[d - 1]
+        if tm.lag:
+            v = tm.lam * self._vh[0] + tm.g * (ua + self._uh[d])
+        else:
+            v = ua
+        # 4. commit
+        self._started = True
+        self._match_pending = False
+        self._yh = [y_f, *yh[:-1]]
+        self._y_meas_prev = y
+        self._vh = [v, *self._vh[:-1]]
+        self._uh = [u, *self._uh[:-1]]
+        self._e_prev = e
+        self._e = y_ref_now - y
+        self._s = s
+        self._d = d_new
+        if w is not None:
+            self._w_prev = w
+        self._p_hat = p_hat
+        self._p_prev = p_hat
+        self._bias_used = bias
+        self._bias = bias * self._bias_decay
+        self._u_unsat = u_raw
+        self._u = u
+        return u
+
+    # ------------------------------------------------------------ read-only
+    @property
+    def adaptive(self) -> bool:
+        """True for RH-AFSMC, False for RH-SMC."""
+        return self._adaptive
+
+    @property
+    def model(self) -> ArxModel:
+        """The ARX model (Eq. 9) used for prediction."""
+        return self._model
+
+    @property
+    def dead_time_samples(self) -> int:
+        """Dead time d of the prediction model [samples]."""
+        return self._tm.d
+
+    @property
+    def lag_tau(self) -> float:
+        """Regulator lag of the prediction model [s]."""
+        return self._lag_tau
+
+    @property
+    def dt(self) -> float:
+        """Sample time [s]."""
+        return self._dt
+
+    @property
+    def k_sw(self) -> float:
+        """Reaching-law gain [-]."""
+        return self._k_sw
+
+    @property
+    def alpha(self) -> float:
+        """Surface coefficient [-]."""
+        return self._alpha
+
+    @property
+    def phi(self) -> float:
+        """Adaptation rate [-] (NaN for RH-SMC)."""
+        return self._phi
+
+    @property
+    def horizon(self) -> int:
+        """H [samples]."""
+        return self._h
+
+    @property
+    def moves(self) -> int:
+        """M [samples]."""
+        return self._mv
+
+    @property
+    def move_penalty(self) -> float:
+        r""":math:`\rho` [-]."""
+        return self._rho
+
+    @property
+    def d_bound(self) -> float:
+        """Box bound on each consequent [deg]."""
+        return self._d_bound
+
+    @property
+    def filter_gain(self) -> float:
+        r"""Observer gain :math:`\ell` [-]."""
+        return self._ell
+
+    @property
+    def update_weights(self) -> str:
+        """``"previous"`` or ``"current"``."""
+        return self._update_weights
+
+    @property
+    def gain(self) -> np.ndarray:
+        """The precomputed gain row K (one entry per horizon sample) [kPa/deg]."""
+        return np.array(self._gain)
+
+    @property
+    def fuzzy(self) -> FuzzySystem:
+        """The fuzzy system."""
+        return self._fuzzy
+
+    @property
+    def u_min(self) -> float:
+        """Lower command limit [kPa]."""
+        return self._u_min
+
+    @property
+    def u_max(self) -> float:
+        """Upper command limit [kPa]."""
+        return self._u_max
+
+    @property
+    def e(self) -> float:
+        """Last measured tracking error :math:`y^*_k - y_k` [deg]."""
+        return self._e
+
+    @property
+    def s(self) -> float:
+        """Last sliding variable [deg] (on the filtered angle when filtering)."""
+        return self._s
+
+    @property
+    def p_hat(self) -> float:
+        r"""Last fuzzy estimate :math:`\hat p_k` [deg] (0 for RH-SMC)."""
+        return self._p_hat
+
+    @property
+    def bias(self) -> float:
+        """Hand-over bias the next step will use [deg]."""
+        return self._bias
+
+    @property
+    def D(self) -> np.ndarray:
+        """Copy of the consequents :math:`D_k` [deg]."""
+        return np.array(self._d, dtype=float)
+
+    @property
+    def u(self) -> float:
+        """Last applied command [kPa]."""
+        return self._u
+
+    @property
+    def u_unsaturated(self) -> float:
+        """Last command before saturation [kPa]."""
+        return self._u_unsat
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the last command was clipped."""
+        return self._u != self._u_unsat
+
+    def __repr__(self) -> str:
+        kind = "RH-AFSMC" if self._adaptive else "RH-SMC"
+        return (
+            f"RecedingHorizonSMC({kind}, d={self._tm.d} samples, lag_tau={self._lag_tau} s, "
+            f"H={self._h}, M={self._mv}, rho={self._rho}, k_sw={self._k_sw}, "
+            f"filter_gain={self._ell})"
+        )
+
+
+def make_rh_afsmc(**kw: Any) -> RecedingHorizonSMC:
+    """Receding-horizon AFSMC (adaptive; not the paper's law) with this module's defaults."""
+    if "adaptive" in kw:
+        raise ValueError("make_rh_afsmc() does not take 'adaptive' (it is always True)")
+    return RecedingHorizonSMC(adaptive=True, **kw)
+
+
+def make_rh_smc(**kw: Any) -> RecedingHorizonSMC:
+    """Receding-horizon SMC (p_hat = 0; not the paper's law); ``phi`` is ignored."""
+    if "adaptive" in kw:
+        raise ValueError("make_rh_smc() does not take 'adaptive' (it is always False)")
+    kw.pop("phi", None)
+    return RecedingHorizonSMC(adaptive=False, **kw)

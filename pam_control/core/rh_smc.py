@@ -124,7 +124,8 @@ DEFAULT_MOVES = 2
 DEFAULT_MOVE_PENALTY = 0.5
 DEFAULT_K_SW_RH = 0.5
 DEFAULT_D_BOUND = 2.0
-DEFAULT_FILTER_GAIN = 1.0
+DEFAULT_MEAS_NOISE = 0.05
+DEFAULT_PROCESS_NOISE = 0.01
 
 PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("dead_time", 0.0, "regulator dead time T_d (rounded to samples)", "s", 0.0, 0.5),
@@ -143,9 +144,12 @@ PARAMETERS: tuple[ParamInfo, ...] = (
               "penalty rho on command moves, J += rho b1^2 sum du^2", "-", 0.0, 1e6),
     ParamInfo("d_bound", DEFAULT_D_BOUND, "box bound on each fuzzy consequent |D_i|", "deg",
               0.0, math.inf, open_low=True),
-    ParamInfo("filter_gain", DEFAULT_FILTER_GAIN,
-              "observer gain l on the measured angle (1: no filter)", "-", 0.0, 1.0,
-              open_low=True),
+    ParamInfo("meas_noise", DEFAULT_MEAS_NOISE,
+              "Kalman filter: angle noise std sigma_n (0: no filter, measured angle as is)",
+              "deg", 0.0, 10.0),
+    ParamInfo("process_noise", DEFAULT_PROCESS_NOISE,
+              "Kalman filter: equation-error std sigma_w of Eq. 9 per sample", "deg", 0.0,
+              10.0, open_low=True),
     ParamInfo("u_min", DEFAULT_U_MIN, "lower command limit", "kPa", -1e4, 1e4),
     ParamInfo("u_max", DEFAULT_U_MAX, "upper command limit", "kPa", -1e4, 1e4),
     ParamInfo("bumpless_tau", DEFAULT_BUMPLESS_TAU, "decay time of the hand-over bias", "s",
@@ -255,8 +259,10 @@ class RecedingHorizonSMC:
         :math:`\rho` >= 0: weight :math:`\rho b_1^2` on each squared move.
     d_bound : float
         Box bound :math:`\bar D` [deg] on every consequent (``math.inf``: none).
-    filter_gain : float
-        Observer gain :math:`\ell \in (0, 1]` (1: measured angle used as is).
+    meas_noise, process_noise : float
+        Steady-state Kalman filter on Eq. 9 in observer-canonical form: angle noise std
+        :math:`\sigma_n` [deg] and equation-error std :math:`\sigma_w` [deg]; ``meas_noise = 0``
+        turns the filter off (the measured angle is used as is).
     u_min, u_max : float
         Command limits [kPa].
     fuzzy : FuzzySystem, optional
@@ -269,6 +275,10 @@ class RecedingHorizonSMC:
         Weights in Eq. 21: :math:`W(s_{k-1})` (default; Lyapunov-safe, §9) or :math:`W(s_k)`.
     freeze_on_saturation : bool
         Skip the update while the last command was clipped and it would push further out.
+    disturbance : {"output", "equation"}
+        How :math:`p = \hat p + \delta` enters the prediction: a constant offset on every
+        predicted output (default) or a constant equation error of Eq. 9 (propagated by the
+        model's poles). Identical for H = 1 (the paper's case).
 
     Raises
     ------
@@ -292,7 +302,8 @@ class RecedingHorizonSMC:
         moves: int = DEFAULT_MOVES,
         move_penalty: float = DEFAULT_MOVE_PENALTY,
         d_bound: float = DEFAULT_D_BOUND,
-        filter_gain: float = DEFAULT_FILTER_GAIN,
+        meas_noise: float = DEFAULT_MEAS_NOISE,
+        process_noise: float = DEFAULT_PROCESS_NOISE,
         u_min: float = DEFAULT_U_MIN,
         u_max: float = DEFAULT_U_MAX,
         fuzzy: FuzzySystem | None = None,
@@ -300,7 +311,11 @@ class RecedingHorizonSMC:
         bumpless_tau: float = DEFAULT_BUMPLESS_TAU,
         update_weights: str = "previous",
         freeze_on_saturation: bool = True,
+        disturbance: str = "output",
     ) -> None:
+        if disturbance not in ("output", "equation"):
+            raise ValueError(f"disturbance must be 'output' or 'equation', got {disturbance!r}")
+        self._output_dist = disturbance == "output"
         if not isinstance(adaptive, (bool, np.bool_)):
             raise ValueError(f"adaptive must be a bool, got {adaptive!r}")
         if not isinstance(freeze_on_saturation, (bool, np.bool_)):
@@ -334,7 +349,17 @@ class RecedingHorizonSMC:
             raise ValueError(f"moves must be <= horizon ({self._h}), got {self._mv}")
         self._rho = _INFO["move_penalty"].check(move_penalty)
         self._d_bound = _INFO["d_bound"].check(d_bound)
-        self._ell = _INFO["filter_gain"].check(filter_gain)
+        self._sn = _INFO["meas_noise"].check(meas_noise)
+        self._sw = _INFO["process_noise"].check(process_noise)
+        self._filter = self._sn > 0.0
+        self._nstate = len(self._a)
+        self._ap = self._a
+        self._bp = (*self._b, *([0.0] * (len(self._a) - len(self._b))))
+        if self._filter and (len(self._b) > len(self._a) or self._a[-1] == 0.0):
+            raise ValueError(
+                "meas_noise > 0 (Kalman filter) needs len(b) <= len(a) and a[-1] != 0 "
+                f"(got a={self._a}, b={self._b}); set meas_noise=0"
+            )
         lo = _INFO["u_min"].check(u_min)
         hi = _INFO["u_max"].check(u_max)
         if not lo < hi:
@@ -352,6 +377,7 @@ class RecedingHorizonSMC:
         self._tm = _timing(self._dead_time, self._lag_tau, self._dt)
         self._c = 1.0 / (1.0 + self._k_sw)
         self._gain, self._bias_den = self._design()
+        self._kf = self._kalman() if self._filter else ()
         self.reset()
 
     # ---------------------------------------------------------------- design
@@ -376,12 +402,95 @@ class RecedingHorizonSMC:
         gain_rows = np.linalg.solve(mat, g.T)
         k = tuple(float(x) for x in gain_rows[0])
         # Sensitivity of K^T (s0 - c^i s0_d) to a unit constant disturbance p.
-        pr = [0.0, *predict_outputs(a, b, tm, zeros_y, zeros_v, zeros_u, 0.0, 1.0, steps)]
+        if self._output_dist:
+            pr = [0.0] + [1.0] * steps
+        else:
+            pr = [0.0, *predict_outputs(a, b, tm, zeros_y, zeros_v, zeros_u, 0.0, 1.0, steps)]
         ps = [pr[j] + self._alpha * (pr[j - 1] if j >= 1 else 0.0) for j in range(steps + 1)]
         den = 0.0
         for i in range(h):
             den += k[i] * (-ps[d + 1 + i] + self._c ** (i + 1) * ps[d])
         return k, den
+
+
+    def _kalman(self) -> tuple[float, ...]:
+        r"""Steady-state Kalman gain for :math:`x_{k+1} = A x_k + B v_k + E w_k`, :math:`y = x_1 + n`.
+
+        Observer-canonical form of Eq. 9 (N = max(n, m), coefficients padded with zeros):
+        :math:`A_{i,1} = -a_i`, :math:`A_{i,i+1} = 1`, :math:`E = e_1` (the equation error
+        adds to :math:`y_{k+1}`), :math:`Q = \sigma_w^2`, :math:`R = \sigma_n^2`.
+        """
+        nn = self._nstate
+        a_m = np.zeros((nn, nn))
+        for i in range(nn):
+            a_m[i, 0] = -self._ap[i]
+            if i + 1 < nn:
+                a_m[i, i + 1] = 1.0
+        q = np.zeros((nn, nn))
+        q[0, 0] = self._sw**2
+        r = self._sn**2
+        p = q.copy()
+        kf = np.zeros(nn)
+        for _ in range(5000):
+            s_in = p[0, 0] + r
+            kf_new = p[:, 0] / s_in
+            p_post = p - np.outer(kf_new, p[0, :])
+            p = a_m @ p_post @ a_m.T + q
+            if np.max(np.abs(kf_new - kf)) < 1e-13:
+                kf = kf_new
+                break
+            kf = kf_new
+        return tuple(float(x) for x in kf)
+
+    def _observe(self, y: float) -> tuple[list[float], list[float]]:
+        """Kalman update; returns the posterior state and the equivalent output history."""
+        nn, ap, bp = self._nstate, self._ap, self._bp
+        vh = self._vh
+        if not self._started:
+            # state of a plant at rest at y with the (zero) input history
+            ys0 = [y] * nn
+            x_prior = self._state_from_history(ys0)
+        else:
+            xo = self._xh
+            pv = 0.0 if self._output_dist else self._p_prev + self._bias_used
+            x_prior = []
+            for i in range(nn):
+                xi = -ap[i] * xo[0] + bp[i] * vh[0] + (xo[i + 1] if i + 1 < nn else 0.0)
+                x_prior.append(xi)
+            x_prior[0] += pv
+        innov = y - x_prior[0]
+        x_post = [xi + ki * innov for xi, ki in zip(x_prior, self._kf)]
+        return x_post, self._history_from_state(x_post)
+
+    def _state_from_history(self, ys: Sequence[float]) -> list[float]:
+        r"""Canonical state from outputs ``ys[j]`` = :math:`y_{k-j}` and the v history.
+
+        :math:`x_{i,k} = \sum_{l=i}^{N} (-a_l y_{k+i-1-l} + b_l v_{k+i-1-l})` for i >= 2,
+        :math:`x_{1,k} = y_k`.
+        """
+        nn, ap, bp = self._nstate, self._ap, self._bp
+        vv = [*self._vh, *([0.0] * nn)]
+        x = [ys[0]]
+        for i0 in range(1, nn):
+            acc = 0.0
+            for l0 in range(i0, nn):
+                acc += -ap[l0] * ys[l0 - i0 + 1] + bp[l0] * vv[l0 - i0]
+            x.append(acc)
+        return x
+
+    def _history_from_state(self, x: Sequence[float]) -> list[float]:
+        r"""Outputs :math:`(\hat y_k, y'_{k-1}, \dots)` reproducing state x in Eq. 9's recursion."""
+        nn, ap, bp = self._nstate, self._ap, self._bp
+        vv = [*self._vh, *([0.0] * nn)]
+        ys = [x[0]] + [0.0] * (nn - 1)
+        for i0 in range(nn - 1, 0, -1):
+            acc = -x[i0]
+            for l0 in range(i0, nn - 1):
+                acc -= ap[l0] * ys[l0 - i0 + 1]
+            for l0 in range(i0, nn):
+                acc += bp[l0] * vv[l0 - i0]
+            ys[nn - i0] = acc / ap[nn - 1]
+        return ys
 
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
@@ -444,6 +553,7 @@ class RecedingHorizonSMC:
         self._vh = list(reversed(vs_old))[:m]
         self._uh = us[: d + 1]
         self._yh = yh
+        self._xh = self._state_from_history(yh)
         self._y_meas_prev = yh[0]
         self._e_prev = e_f
         self._e = e_f
@@ -467,12 +577,12 @@ class RecedingHorizonSMC:
         e_f = as_finite("e_prev", e_prev)
         if not self._started:
             return
-        if self._ell == 1.0:
+        if not self._filter:
             self._yh = [y_f, *self._yh[1:]]
             self._e_prev = e_f
         else:
             delta = y_f - self._y_meas_prev
-            self._yh = [self._yh[0] + delta, *self._yh[1:]]
+            self._xh = [self._xh[0] + delta, *self._xh[1:]]
             self._e_prev = self._e_prev - delta
         self._y_meas_prev = y_f
 
@@ -497,16 +607,14 @@ class RecedingHorizonSMC:
         else:
             yh = [y] * n
             e_prev = 0.0
-        # 1. observer
-        if self._ell == 1.0 or not self._started:
+        # 1. observer (steady-state Kalman filter, observer-canonical state of Eq. 9)
+        if not self._filter:
             y_f = y
+            ys = [y, *yh[: n - 1]]
+            xh = None
         else:
-            acc = self._p_prev + self._bias_used
-            for i in range(n):
-                acc -= a[i] * yh[i]
-            for i in range(m):
-                acc += b[i] * self._vh[i]
-            y_f = acc + self._ell * (y - acc)
+            xh, ys = self._observe(y)
+            y_f = ys[0]
         # 2. surface, adaptation, estimate
         e = y_ref_now - y_f
         s = e + alpha * e_prev
@@ -533,9 +641,13 @@ class RecedingHorizonSMC:
             p_hat = 0.0
         bias = self._bias
         # 3. free response of the sliding variable
-        ys = [y_f, *yh[: n - 1]]
         u_hold = self._uh[0]
-        pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, p_hat + bias, d + h)
+        if self._output_dist:
+            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, 0.0, d + h)
+            p_tot = p_hat + bias
+            pred = [x + p_tot for x in pred]
+        else:
+            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, p_hat + bias, d + h)
         dr = y_ref_next - y_ref_now
         # s0_{k+j}, j = d .. d+h
         if d == 0:
@@ -574,6 +686,8 @@ class RecedingHorizonSMC:
         self._started = True
         self._match_pending = False
         self._yh = [y_f, *yh[:-1]]
+        if xh is not None:
+            self._xh = xh
         self._y_meas_prev = y
         self._vh = [v, *self._vh[:-1]]
         self._uh = [u, *self._uh[:-1]]
@@ -653,9 +767,19 @@ class RecedingHorizonSMC:
         return self._d_bound
 
     @property
-    def filter_gain(self) -> float:
-        r"""Observer gain :math:`\ell` [-]."""
-        return self._ell
+    def meas_noise(self) -> float:
+        """Kalman filter angle-noise std [deg] (0: no filter)."""
+        return self._sn
+
+    @property
+    def process_noise(self) -> float:
+        """Kalman filter equation-error std [deg]."""
+        return self._sw
+
+    @property
+    def kalman_gain(self) -> np.ndarray:
+        """Steady-state Kalman gain (observer-canonical state), empty without a filter."""
+        return np.array(self._kf)
 
     @property
     def update_weights(self) -> str:
@@ -727,7 +851,7 @@ class RecedingHorizonSMC:
         return (
             f"RecedingHorizonSMC({kind}, d={self._tm.d} samples, lag_tau={self._lag_tau} s, "
             f"H={self._h}, M={self._mv}, rho={self._rho}, k_sw={self._k_sw}, "
-            f"filter_gain={self._ell})"
+            f"meas_noise={self._sn})"
         )
 
 

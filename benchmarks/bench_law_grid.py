@@ -82,17 +82,19 @@ class Cell:
 
     @property
     def paper(self) -> bool:
+        """Whether this is a ``paper``-rig cell (no lag, no dead time, gain 1)."""
         return self.lag == 0.0 and self.dead == 0.0 and self.gain == 1.0
 
     @property
     def label(self) -> str:
+        """Short cell name."""
         ref = f"{'sine' if self.kind == 'sine' else 'mixed'}-{self.freq:g}"
         return (f"lag{self.lag * 1e3:.0f}/dt{self.dead * 1e3:.0f}/g{self.gain:g}/"
                 f"{self.load}/{ref}")
 
 
 def cells(quick: bool) -> list[Cell]:
-    """The pre-registered cells (``quick``: a development subset)."""
+    """Return the pre-registered cells (``quick``: a development subset)."""
     out: list[Cell] = []
     if quick:
         rigs = [(0.0, 0.0, 1.0), (0.010, 0.0, 1.0), (0.080, 0.040, 1.0), (0.040, 0.020, 0.6),
@@ -118,7 +120,7 @@ def rig_params(cell: Cell) -> Any:
 
 
 def build(name: str, cell: Cell) -> Any:
-    """Controller ``name``; delay-aware ones get the true timing (+ the loop latency)."""
+    """Build controller ``name``; delay-aware ones get the true timing (+ the loop latency)."""
     timing = {"dead_time": cell.dead + LATENCY_S, "lag_tau": cell.lag}
     if name == "afsmc_prev":
         return make_afsmc(update_weights="previous")
@@ -198,12 +200,12 @@ def assess(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], dict[str, 
         if "rh_afsmc" in row and ref in row:
             a, b = row["rh_afsmc"], row[ref]
             diffs = [x - (y if not dv else math.inf) for x, y, dv in
-                     zip(a["rmse_seeds"], b["rmse_seeds"], b["div_seeds"])]
+                     zip(a["rmse_seeds"], b["rmse_seeds"], b["div_seeds"], strict=True)]
             checks["rmse<=ref"] = a["div"] == 0 and float(np.mean(diffs)) <= 0.0
             row["ref"] = ref
         if cell["load"] != "none" and "rh_afsmc" in row and "rh_smc" in row:
             diffs = [x - y for x, y in zip(row["rh_afsmc"]["rmse_seeds"],
-                                           row["rh_smc"]["rmse_seeds"])]
+                                           row["rh_smc"]["rmse_seeds"], strict=True)]
             checks["adaptive<non-adaptive"] = float(np.mean(diffs)) < 0.0
         for k, ok in checks.items():
             counts[k][1] += 1

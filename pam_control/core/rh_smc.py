@@ -119,13 +119,15 @@ class ParamInfo:
         return x
 
 
-DEFAULT_HORIZON = 12
+DEFAULT_HORIZON = 8
 DEFAULT_MOVES = 2
-DEFAULT_MOVE_PENALTY = 0.5
-DEFAULT_K_SW_RH = 0.5
+DEFAULT_MOVE_PENALTY = 10.0
+DEFAULT_K_SW_RH = 1.0
 DEFAULT_D_BOUND = 2.0
 DEFAULT_MEAS_NOISE = 0.05
 DEFAULT_PROCESS_NOISE = 0.01
+DEFAULT_DISTURBANCE_NOISE = 0.001
+DEFAULT_PHI_RH = DEFAULT_PHI
 
 PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("dead_time", 0.0, "regulator dead time T_d (rounded to samples)", "s", 0.0, 0.5),
@@ -135,7 +137,8 @@ PARAMETERS: tuple[ParamInfo, ...] = (
               1e3, open_low=True),
     ParamInfo("alpha", DEFAULT_ALPHA, "sliding-surface coefficient alpha (Eq. 10)", "-", 0.0,
               1.0, open_low=True, open_high=True),
-    ParamInfo("phi", DEFAULT_PHI, "adaptation rate phi (Eq. 21; adaptive form only)", "-",
+    ParamInfo("phi", DEFAULT_PHI_RH,
+              "adaptation rate phi (Eq. 21), applied as phi/h, h = 1 + d + tau_v/T", "-",
               0.0, 10.0, open_low=True),
     ParamInfo("horizon", DEFAULT_HORIZON, "prediction horizon H after the dead time", "samples",
               1, 200),
@@ -150,6 +153,9 @@ PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("process_noise", DEFAULT_PROCESS_NOISE,
               "Kalman filter: equation-error std sigma_w of Eq. 9 per sample", "deg", 0.0,
               10.0, open_low=True),
+    ParamInfo("disturbance_noise", DEFAULT_DISTURBANCE_NOISE,
+              "Kalman filter: random-walk std of an equation-error disturbance state "
+              "(0: no such state)", "deg", 0.0, 10.0),
     ParamInfo("u_min", DEFAULT_U_MIN, "lower command limit", "kPa", -1e4, 1e4),
     ParamInfo("u_max", DEFAULT_U_MAX, "upper command limit", "kPa", -1e4, 1e4),
     ParamInfo("bumpless_tau", DEFAULT_BUMPLESS_TAU, "decay time of the hand-over bias", "s",
@@ -174,7 +180,8 @@ class _Timing:
 def _timing(dead_time: float, lag_tau: float, dt: float) -> _Timing:
     d = int(round(dead_time / dt))
     if lag_tau > 0.0:
-        return _Timing(d, True, (2.0 * lag_tau - dt) / (2.0 * lag_tau + dt), dt / (2.0 * lag_tau + dt))
+        lam = (2.0 * lag_tau - dt) / (2.0 * lag_tau + dt)
+        return _Timing(d, True, lam, dt / (2.0 * lag_tau + dt))
     return _Timing(d, False, 0.0, 1.0)
 
 
@@ -189,7 +196,7 @@ def predict_outputs(
     p: float,
     steps: int,
 ) -> list[float]:
-    r"""Model outputs :math:`\hat y_{k+1}, \dots, \hat y_{k+steps}` with commands held at ``u_hold``.
+    r"""Predict :math:`\hat y_{k+1}, \dots, \hat y_{k+steps}` with commands held at ``u_hold``.
 
     Parameters
     ----------
@@ -250,7 +257,9 @@ class RecedingHorizonSMC:
     dt : float
         Sample time [s].
     k_sw, alpha, phi : float
-        Reaching gain, surface coefficient, adaptation rate (Table 2 meaning).
+        Reaching gain, surface coefficient, adaptation rate (Table 2 meaning). The update of
+        Eq. 21 uses :math:`\varphi / h` with the loop's low-frequency delay
+        :math:`h = 1 + d + \tau_v/T` samples (h = 1 in the paper's loop).
     adaptive : bool
         Fuzzy estimate on (RH-AFSMC) or :math:`\hat p = 0` (RH-SMC).
     horizon, moves : int
@@ -296,7 +305,7 @@ class RecedingHorizonSMC:
         dt: float = DEFAULT_DT,
         k_sw: float = DEFAULT_K_SW_RH,
         alpha: float = DEFAULT_ALPHA,
-        phi: float = DEFAULT_PHI,
+        phi: float = DEFAULT_PHI_RH,
         adaptive: bool = True,
         horizon: int = DEFAULT_HORIZON,
         moves: int = DEFAULT_MOVES,
@@ -304,6 +313,7 @@ class RecedingHorizonSMC:
         d_bound: float = DEFAULT_D_BOUND,
         meas_noise: float = DEFAULT_MEAS_NOISE,
         process_noise: float = DEFAULT_PROCESS_NOISE,
+        disturbance_noise: float = DEFAULT_DISTURBANCE_NOISE,
         u_min: float = DEFAULT_U_MIN,
         u_max: float = DEFAULT_U_MAX,
         fuzzy: FuzzySystem | None = None,
@@ -351,6 +361,7 @@ class RecedingHorizonSMC:
         self._d_bound = _INFO["d_bound"].check(d_bound)
         self._sn = _INFO["meas_noise"].check(meas_noise)
         self._sw = _INFO["process_noise"].check(process_noise)
+        self._sd = _INFO["disturbance_noise"].check(disturbance_noise)
         self._filter = self._sn > 0.0
         self._nstate = len(self._a)
         self._ap = self._a
@@ -363,7 +374,9 @@ class RecedingHorizonSMC:
         lo = _INFO["u_min"].check(u_min)
         hi = _INFO["u_max"].check(u_max)
         if not lo < hi:
-            raise ValueError(f"u_min must be < u_max (allowed: u_min < u_max), got {lo!r} >= {hi!r}")
+            raise ValueError(
+                f"u_min must be < u_max (allowed: u_min < u_max), got {lo!r} >= {hi!r}"
+            )
         self._u_min, self._u_max = lo, hi
         self._bumpless_tau = _INFO["bumpless_tau"].check(bumpless_tau)
         self._bias_decay = math.exp(-self._dt / self._bumpless_tau)
@@ -375,6 +388,9 @@ class RecedingHorizonSMC:
         self._d0 = [min(max(x, -self._d_bound), self._d_bound) for x in self._d0]
         self._weights = self._fuzzy.weights_list
         self._tm = _timing(self._dead_time, self._lag_tau, self._dt)
+        # Adaptation rate per sample of loop delay: h = 1 + d + tau_v/T (1 in the paper's loop).
+        self._loop_delay = 1.0 + self._tm.d + self._lag_tau / self._dt
+        self._phi_eff = self._phi / self._loop_delay
         self._c = 1.0 / (1.0 + self._k_sw)
         self._gain, self._bias_den = self._design()
         self._kf = self._kalman() if self._filter else ()
@@ -414,7 +430,7 @@ class RecedingHorizonSMC:
 
 
     def _kalman(self) -> tuple[float, ...]:
-        r"""Steady-state Kalman gain for :math:`x_{k+1} = A x_k + B v_k + E w_k`, :math:`y = x_1 + n`.
+        r"""Return the steady-state Kalman gain of Eq. 9 in observer-canonical form.
 
         Observer-canonical form of Eq. 9 (N = max(n, m), coefficients padded with zeros):
         :math:`A_{i,1} = -a_i`, :math:`A_{i,i+1} = 1`, :math:`E = e_1` (the equation error
@@ -426,8 +442,17 @@ class RecedingHorizonSMC:
             a_m[i, 0] = -self._ap[i]
             if i + 1 < nn:
                 a_m[i, i + 1] = 1.0
+        if self._sd > 0.0:  # augment the equation-error disturbance (random walk)
+            a_z = np.zeros((nn + 1, nn + 1))
+            a_z[:nn, :nn] = a_m
+            a_z[0, nn] = 1.0
+            a_z[nn, nn] = 1.0
+            a_m = a_z
+            nn += 1
         q = np.zeros((nn, nn))
         q[0, 0] = self._sw**2
+        if self._sd > 0.0:
+            q[nn - 1, nn - 1] = self._sd**2
         r = self._sn**2
         p = q.copy()
         kf = np.zeros(nn)
@@ -442,8 +467,8 @@ class RecedingHorizonSMC:
             kf = kf_new
         return tuple(float(x) for x in kf)
 
-    def _observe(self, y: float) -> tuple[list[float], list[float]]:
-        """Kalman update; returns the posterior state and the equivalent output history."""
+    def _observe(self, y: float) -> tuple[list[float], list[float], float]:
+        """Kalman update: posterior state, equivalent output history, disturbance estimate."""
         nn, ap, bp = self._nstate, self._ap, self._bp
         vh = self._vh
         if not self._started:
@@ -452,15 +477,17 @@ class RecedingHorizonSMC:
             x_prior = self._state_from_history(ys0)
         else:
             xo = self._xh
-            pv = 0.0 if self._output_dist else self._p_prev + self._bias_used
+            pv = self._dh + (0.0 if self._output_dist else self._p_prev + self._bias_used)
             x_prior = []
             for i in range(nn):
                 xi = -ap[i] * xo[0] + bp[i] * vh[0] + (xo[i + 1] if i + 1 < nn else 0.0)
                 x_prior.append(xi)
             x_prior[0] += pv
         innov = y - x_prior[0]
-        x_post = [xi + ki * innov for xi, ki in zip(x_prior, self._kf)]
-        return x_post, self._history_from_state(x_post)
+        kf = self._kf
+        x_post = [xi + ki * innov for xi, ki in zip(x_prior, kf, strict=False)]
+        d_post = self._dh + kf[-1] * innov if self._sd > 0.0 else 0.0
+        return x_post, self._history_from_state(x_post), d_post
 
     def _state_from_history(self, ys: Sequence[float]) -> list[float]:
         r"""Canonical state from outputs ``ys[j]`` = :math:`y_{k-j}` and the v history.
@@ -479,7 +506,7 @@ class RecedingHorizonSMC:
         return x
 
     def _history_from_state(self, x: Sequence[float]) -> list[float]:
-        r"""Outputs :math:`(\hat y_k, y'_{k-1}, \dots)` reproducing state x in Eq. 9's recursion."""
+        r"""Return outputs (y_k, y'_{k-1}, ...) that reproduce state x in Eq. 9's recursion."""
         nn, ap, bp = self._nstate, self._ap, self._bp
         vv = [*self._vh, *([0.0] * nn)]
         ys = [x[0]] + [0.0] * (nn - 1)
@@ -494,13 +521,17 @@ class RecedingHorizonSMC:
 
     # ----------------------------------------------------------------- state
     def reset(self) -> None:
-        """Initial state: no history, :math:`D = D_0`, zero bias, regulators at rest."""
+        """Return to the initial state: no history, D = D0, zero bias, regulators at rest."""
         n, m, d = len(self._a), len(self._b), self._tm.d
         self._started = False
         self._yh = [0.0] * n  # (filtered) outputs y_{k-1} ... y_{k-n}
         self._vh = [0.0] * m  # effective inputs v_{k-1} ... v_{k-m}
         self._uh = [0.0] * (d + 1)  # commands u_{k-1} ... u_{k-d-1}
         self._e_prev = 0.0
+        self._y_meas_prev = 0.0
+        self._xh = [0.0] * n
+        self._dh = 0.0
+        self._bias_used = 0.0
         self._d = list(self._d0)
         self._w_prev: list[float] | None = None
         self._e = 0.0
@@ -599,7 +630,7 @@ class RecedingHorizonSMC:
         if not (math.isfinite(y) and math.isfinite(y_ref_now) and math.isfinite(y_ref_next)):
             _check_inputs(y, y_ref_now, y_ref_next)
         a, b, tm = self._a, self._b, self._tm
-        n, m, d, h = len(a), len(b), tm.d, self._h
+        n, d, h = len(a), tm.d, self._h
         alpha, c = self._alpha, self._c
         if self._started:
             yh = self._yh
@@ -612,8 +643,9 @@ class RecedingHorizonSMC:
             y_f = y
             ys = [y, *yh[: n - 1]]
             xh = None
+            d_dist = 0.0
         else:
-            xh, ys = self._observe(y)
+            xh, ys, d_dist = self._observe(y)
             y_f = ys[0]
         # 2. surface, adaptation, estimate
         e = y_ref_now - y_f
@@ -629,11 +661,14 @@ class RecedingHorizonSMC:
                 if wu is None:
                     d_new = self._d
                 else:
-                    k = self._phi * s
+                    k = self._phi_eff * s
                     bound = self._d_bound
-                    d_new = [min(max(di - k * wi, -bound), bound) for di, wi in zip(self._d, wu)]
+                    d_new = [
+                        min(max(di - k * wi, -bound), bound)
+                        for di, wi in zip(self._d, wu, strict=True)
+                    ]
             p_hat = 0.0
-            for di, wi in zip(d_new, w):
+            for di, wi in zip(d_new, w, strict=True):
                 p_hat += di * wi
         else:
             w = None
@@ -643,11 +678,12 @@ class RecedingHorizonSMC:
         # 3. free response of the sliding variable
         u_hold = self._uh[0]
         if self._output_dist:
-            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, 0.0, d + h)
+            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, d_dist, d + h)
             p_tot = p_hat + bias
             pred = [x + p_tot for x in pred]
         else:
-            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, p_hat + bias, d + h)
+            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold,
+                                   d_dist + p_hat + bias, d + h)
         dr = y_ref_next - y_ref_now
         # s0_{k+j}, j = d .. d+h
         if d == 0:
@@ -688,6 +724,7 @@ class RecedingHorizonSMC:
         self._yh = [y_f, *yh[:-1]]
         if xh is not None:
             self._xh = xh
+            self._dh = d_dist
         self._y_meas_prev = y
         self._vh = [v, *self._vh[:-1]]
         self._uh = [u, *self._uh[:-1]]

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import copy
 import itertools
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -111,7 +110,7 @@ def _plant(a: Sequence[float], b: Sequence[float], dt: float, gain: float, lag: 
 def _state_access(ctrl: Any) -> tuple[Callable[[], list[float]], Callable[[list[float]], None]]:
     """Get/set the flat linear state of a SlidingModeController or RecedingHorizonSMC."""
     names = [n for n in ("_yh", "_xh", "_vh", "_uh", "_y_past", "_u_past") if hasattr(ctrl, n)]
-    scalars = [n for n in ("_e_prev", "_u", "_u_unsat", "_y_meas_prev") if hasattr(ctrl, n)]
+    scalars = [n for n in ("_e_prev", "_u", "_u_unsat", "_y_meas_prev", "_dh") if hasattr(ctrl, n)]
 
     def get() -> list[float]:
         out: list[float] = []
@@ -136,9 +135,9 @@ def _state_access(ctrl: Any) -> tuple[Callable[[], list[float]], Callable[[list[
 def closed_loop_radius(make_controller: Callable[[], Any], a: Sequence[float],
                        b: Sequence[float], dt: float, gain: float, lag: float, delay: int,
                        inertia_ratio: float = 1.0) -> float:
-    """Spectral radius of the linearised loop (controller from ``make_controller``).
+    r"""Return the spectral radius of the linearised loop (controller from ``make_controller``).
 
-    The controller must be non-adaptive (or is treated with :math:`\\hat p = 0`); its
+    The controller must be non-adaptive (or is treated with :math:`\hat p = 0`); its
     command limits are widened so that nothing saturates.
     """
     ctrl = make_controller()

@@ -67,6 +67,7 @@ from pam_control.core.fuzzy import FuzzySystem
 
 __all__ = [
     "PARAMETERS",
+    "ROBUST_SETTINGS",
     "ParamInfo",
     "RecedingHorizonSMC",
     "make_rh_afsmc",
@@ -167,6 +168,13 @@ PARAMETERS: tuple[ParamInfo, ...] = (
 """The law's parameters: name, default, description, unit, range (plus ``a``, ``b``: ARX)."""
 
 _INFO = {p.name: p for p in PARAMETERS}
+
+ROBUST_SETTINGS: dict[str, float | int] = {
+    "horizon": 16, "k_sw": 0.5, "move_penalty": 30.0, "disturbance_noise": 0.0005,
+}
+"""Slower settings whose linearised loop stays (nearly) stable over issue 10's whole
+uncertainty box (dead time ± 1 sample, lag × 0.5–1.5, gain 0.6–1.4, loaded); they track
+worse than the defaults (``msg_docs/control_law.md`` §11). Pass as ``**ROBUST_SETTINGS``."""
 
 
 @dataclass(frozen=True)

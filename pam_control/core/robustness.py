@@ -110,7 +110,11 @@ def _plant(a: Sequence[float], b: Sequence[float], dt: float, gain: float, lag: 
 def _state_access(ctrl: Any) -> tuple[Callable[[], list[float]], Callable[[list[float]], None]]:
     """Get/set the flat linear state of a SlidingModeController or RecedingHorizonSMC."""
     names = [n for n in ("_yh", "_xh", "_vh", "_uh", "_y_past", "_u_past") if hasattr(ctrl, n)]
-    scalars = [n for n in ("_e_prev", "_u", "_u_unsat", "_y_meas_prev", "_dh") if hasattr(ctrl, n)]
+    scalars = [n for n in ("_e_prev", "_dh") if hasattr(ctrl, n)]
+    if hasattr(ctrl, "_filter"):  # RecedingHorizonSMC: only the states its step reads
+        names.remove("_yh" if ctrl._filter else "_xh")
+        if not (ctrl._filter and ctrl._sd > 0.0):
+            scalars.remove("_dh")
 
     def get() -> list[float]:
         out: list[float] = []

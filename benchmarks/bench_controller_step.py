@@ -18,8 +18,11 @@ import numpy as np
 from pam_control.core.arx import ArxPlant
 from pam_control.core.controllers import JointController, PidController, make_afsmc, make_smc
 from pam_control.core.fuzzy import FuzzySystem, paper_weights
+from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
 
 TARGET_US = 20.0
+TARGET_RH_US = 250.0
+"""Receding-horizon law: ~d + H model steps per tick; 250 µs is 5 % of the 5 ms period."""
 
 
 def reference(n: int) -> list[float]:
@@ -72,13 +75,18 @@ def main(n: int = 200_000) -> None:
         ("SMC", make_smc()),
         ("PID", PidController(kp=2.0, ki=20.0, kd=0.06, derivative_tau=0.01)),
         ("JointController(afsmc)", JointController("afsmc")),
+        ("RH-AFSMC (paper timing)", make_rh_afsmc()),
+        ("RH-SMC (paper timing)", make_rh_smc()),
+        ("RH-AFSMC (40 ms + 80 ms)", make_rh_afsmc(dead_time=0.040, lag_tau=0.080)),
+        ("RH-AFSMC (no filter)", make_rh_afsmc(meas_noise=0.0)),
     ]
     for name, ctrl in rows:
         med, p99 = stats_us(time_controller(ctrl, n))
-        flag = "ok" if med <= TARGET_US else "ABOVE TARGET"
+        target = TARGET_RH_US if name.startswith("RH") else TARGET_US
+        flag = "ok" if med <= target else "ABOVE TARGET"
         print(
             f"{name:>26}: median {med:6.2f} µs   p99 {p99:6.2f} µs   ({flag}, target "
-            f"<= {TARGET_US:.0f} µs median)"
+            f"<= {target:.0f} µs median)"
         )
     # weights: plain floats/math vs numpy for N = 5 (why the hot path uses floats)
     centres = np.array([-1.5, 0.0, 1.5])

@@ -1,46 +1,47 @@
 r"""Receding-horizon sliding-mode law (RH-SMC / RH-AFSMC): the paper's law as its limiting case.
 
 Not the paper's law: a generalisation of Eq. 16 that never inverts the ARX model's sampling
-zero and knows the rig's regulator timing. Derivation: ``msg_docs/control_law.md`` §11.
+zero and knows the rig's regulator timing. Derivation and evidence: ``msg_docs/control_law.md``
+§11. Units are Table 1's: angles [deg], commands :math:`u = \Delta P` [kPa], sample time T [s].
 
-Units are Table 1's: angles [deg], commands :math:`u = \Delta P` [kPa], sample time T [s].
-
-Model used for prediction (Eq. 9 behind the regulators):
+Prediction model (Eq. 9 behind the regulators):
 
 .. math::
-    y_{k+1} &= -\sum_{i=1}^{n} a_i y_{k+1-i} + \sum_{j=1}^{m} b_j v_{k+1-j} + p  && [\text{deg}]\\
+    y_{k+1} &= -\sum_{i=1}^{n} a_i y_{k+1-i} + \sum_{j=1}^{m} b_j v_{k+1-j} + \hat w_k
+        && [\text{deg}]\\
     v_k &= \lambda v_{k-1} + g\,(u_{k-d} + u_{k-d-1})  \quad (\tau_v > 0),
     \qquad v_k = u_{k-d} \quad (\tau_v = 0)                                    && [\text{kPa}]
 
-with :math:`d = \mathrm{round}(T_d/T)` samples of regulator dead time and the Tustin form of
-the lag :math:`1/(\tau_v s + 1)`, :math:`\lambda = (2\tau_v - T)/(2\tau_v + T)`,
-:math:`g = T/(2\tau_v + T)`; :math:`p = \hat p_k + \delta_k` is the fuzzy estimate (Eq. 20)
-plus the hand-over bias, held constant over the horizon.
+with :math:`d = \mathrm{round}(T_d/T)` samples of dead time and the Tustin form of the lag
+:math:`1/(\tau_v s + 1)`, :math:`\lambda = (2\tau_v - T)/(2\tau_v + T)`,
+:math:`g = T/(2\tau_v + T)`.
 
 Law at tick k, after measuring :math:`y_k`:
 
-1. (optional observer, gain :math:`\ell \in (0, 1]`) :math:`\hat y_k = \hat y^-_k +
-   \ell (y_k - \hat y^-_k)`, :math:`\hat y^-_k` the one-step model prediction; :math:`\ell = 1`
-   is no filter (:math:`\hat y_k = y_k`).
+1. Kalman filter (steady-state gain, ``meas_noise`` :math:`\sigma_n > 0`): observer-canonical
+   state of Eq. 9 plus a random-walk equation-error state :math:`\hat w`
+   (``disturbance_noise``); gives :math:`\hat y_k` and :math:`\hat w_k`. ``meas_noise = 0``:
+   :math:`\hat y_k = y_k`, :math:`\hat w = 0`.
 2. :math:`e_k = y^*_k - \hat y_k`, :math:`s_k = e_k + \alpha e_{k-1}` (Eq. 10);
-   :math:`D_k = \Pi_{[-\bar D, \bar D]}(D_{k-1} - \varphi s_k W(\cdot))` (Eq. 21 with a box
-   projection, frozen while the command is clipped and the update pushes it further out);
-   :math:`\hat p_k = D_k^T W(s_k)`.
-3. Free response :math:`\hat s^0_{k+j}` (commands held at :math:`u_{k-1}`), references
-   extrapolated linearly, :math:`y^*_{k+j} = y^*_k + j (y^*_{k+1} - y^*_k)`.
+   :math:`D_k = \Pi_{[-\bar D, \bar D]}(D_{k-1} - (\varphi/h)\, s_k W(s_{k-1}))` (Eq. 21 on
+   the previous weights, box projection, rate per sample of loop delay
+   :math:`h = 1 + d + \tau_v/T`; frozen while the command is clipped and the update pushes it
+   further out); :math:`\hat p_k = D_k^T W(s_k)` (Eq. 20), an offset on every predicted output.
+3. Free response (commands held at :math:`u_{k-1}`), references extrapolated linearly,
+   :math:`y^*_{k+j} = y^*_k + j (y^*_{k+1} - y^*_k)`; :math:`\hat s^0_{k+j}`.
 4. Moves :math:`\Delta u = (\Delta u_k, \dots, \Delta u_{k+M-1})` (held after the last) minimise
 
    .. math::
        J = \sum_{i=1}^{H} \big(\hat s_{k+d+i} - (1+K_{sw})^{-i} \hat s^0_{k+d}\big)^2
            + \rho\, b_1^2 \sum_{l=0}^{M-1} \Delta u_{k+l}^2,
 
-   i.e. the reaching law (Eq. 13) over H samples after the dead time. Only the first move is
+   the reaching law (Eq. 13) over H samples after the dead time. Only the first move is
    applied: :math:`u_k = \mathrm{sat}(u_{k-1} + K^T(\hat s^0 - c\,\hat s^0_{k+d}))`, K the
    first row of :math:`(G^T G + \rho b_1^2 I)^{-1} G^T` (precomputed).
 
-With H = M = 1, :math:`\rho = 0`, :math:`\ell = 1`, :math:`T_d = \tau_v = 0` this is Eq. 16
-exactly (``test_core_rh_smc.py`` checks it to 1e-9 against :func:`make_afsmc`/:func:`make_smc`).
-Causal, pure Python, never imports rclpy.
+With H = M = 1, :math:`\rho = 0`, no filter, :math:`T_d = \tau_v = 0` (so h = 1) this is
+Eq. 16 exactly (``test_core_rh_smc.py`` checks it to 1e-9 against ``make_afsmc``/``make_smc``
+for both Eq. 21 weightings). Causal, pure Python, never imports rclpy.
 """
 
 from __future__ import annotations

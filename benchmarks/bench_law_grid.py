@@ -145,7 +145,8 @@ def run_one(args: tuple[Cell, str, int, float]) -> dict[str, Any]:
             if cell.kind == "sine" else make_trajectory("mixed_sine", frequency=cell.freq))
     load = LoadStep(duration / 2.0, LOAD_KG) if cell.load == "step" else None
     res = simulate(build(name, cell), rig, traj, duration, latency=LATENCY_S, load_step=load)
-    t_settle = metrics.settle_time(cell.freq)
+    # T_settle = max(5 s, 2/f); capped at half the run for shortened (non-registered) runs
+    t_settle = min(metrics.settle_time(cell.freq), duration / 2.0)
     if cell.load == "step":
         t_settle = min(t_settle, duration / 4.0)
     mask = metrics.settled_mask(res.t, t_settle)

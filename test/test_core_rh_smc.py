@@ -22,7 +22,7 @@ from pam_control.core.robustness import closed_loop_radius, robustness_check
 
 T = 0.005
 LIMIT = {"horizon": 1, "moves": 1, "move_penalty": 0.0, "meas_noise": 0.0, "dead_time": 0.0,
-         "lag_tau": 0.0, "d_bound": math.inf, "k_sw": 0.5, "phi": 0.04}
+         "lag_tau": 0.0, "d_bound": math.inf, "k_sw": 0.5, "phi": 0.04, "leak": 0.0}
 
 
 def mixed(k: int) -> float:
@@ -135,8 +135,8 @@ def test_stable_and_tracking_behind_dead_time_and_lag() -> None:
 
 def test_d_is_held_in_its_box() -> None:
     bound = 0.3
-    ctrl = make_rh_afsmc(d_bound=bound, phi=5.0)
-    free = make_rh_afsmc(d_bound=math.inf, phi=5.0)
+    ctrl = make_rh_afsmc(d_bound=bound, phi=5.0, leak=0.0)
+    free = make_rh_afsmc(d_bound=math.inf, phi=5.0, leak=0.0)
     for c in (ctrl, free):
         plant = ArxPlant()
         worst = 0.0
@@ -232,7 +232,8 @@ def test_reset_and_resync() -> None:
      ({"k_sw": 0.0}, "k_sw"), ({"d_bound": 0.0}, "d_bound"), ({"meas_noise": -1.0}, "meas_noise"),
      ({"process_noise": 0.0}, "process_noise"), ({"phi": 0.0}, "phi"), ({"dt": 0.0}, "dt"),
      ({"u_min": 5.0, "u_max": 1.0}, "u_min"), ({"update_weights": "x"}, "update_weights"),
-     ({"disturbance": "x"}, "disturbance"), ({"b": [0.0, 0.01]}, "b1")],
+     ({"disturbance": "x"}, "disturbance"), ({"b": [0.0, 0.01]}, "b1"),
+     ({"leak": -1.0}, "leak"), ({"leak": 500.0}, "leak")],
 )
 def test_invalid_parameters_named(kw: dict, name: str) -> None:
     with pytest.raises(ValueError, match=name):

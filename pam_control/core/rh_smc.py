@@ -23,8 +23,9 @@ Law at tick k, after measuring :math:`y_k`:
    (``disturbance_noise``); gives :math:`\hat y_k` and :math:`\hat w_k`. ``meas_noise = 0``:
    :math:`\hat y_k = y_k`, :math:`\hat w = 0`.
 2. :math:`e_k = y^*_k - \hat y_k`, :math:`s_k = e_k + \alpha e_{k-1}` (Eq. 10);
-   :math:`D_k = \Pi_{[-\bar D, \bar D]}(D_{k-1} - (\varphi/h)\, s_k W(s_{k-1}))` (Eq. 21 on
-   the previous weights, box projection, rate per sample of loop delay
+   :math:`D_k = \Pi_{[-\bar D, \bar D]}((1 - \ell_D T) D_{k-1} - (\varphi/h)\, s_k W(s_{k-1}))`
+   (Eq. 21 on the previous weights with leakage :math:`\ell_D`, box projection, rate per
+   sample of loop delay
    :math:`h = 1 + d + \tau_v/T`; frozen while the command is clipped and the update pushes it
    further out); :math:`\hat p_k = D_k^T W(s_k)` (Eq. 20), an offset on every predicted output.
 3. Free response (commands held at :math:`u_{k-1}`), references extrapolated linearly,
@@ -130,6 +131,7 @@ DEFAULT_MEAS_NOISE = 0.05
 DEFAULT_PROCESS_NOISE = 0.01
 DEFAULT_DISTURBANCE_NOISE = 0.001
 DEFAULT_PHI_RH = DEFAULT_PHI
+DEFAULT_LEAK = 5.0
 
 PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("dead_time", 0.0, "regulator dead time T_d (rounded to samples)", "s", 0.0, 0.5),
@@ -158,6 +160,9 @@ PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("disturbance_noise", DEFAULT_DISTURBANCE_NOISE,
               "Kalman filter: random-walk std of an equation-error disturbance state "
               "(0: no such state)", "deg", 0.0, 10.0),
+    ParamInfo("leak", DEFAULT_LEAK,
+              "leakage of the consequents, D <- (1 - leak T) D before each update", "1/s",
+              0.0, 1e3),
     ParamInfo("u_min", DEFAULT_U_MIN, "lower command limit", "kPa", -1e4, 1e4),
     ParamInfo("u_max", DEFAULT_U_MAX, "upper command limit", "kPa", -1e4, 1e4),
     ParamInfo("bumpless_tau", DEFAULT_BUMPLESS_TAU, "decay time of the hand-over bias", "s",
@@ -293,6 +298,9 @@ class RecedingHorizonSMC:
         Weights in Eq. 21: :math:`W(s_{k-1})` (default; Lyapunov-safe, §9) or :math:`W(s_k)`.
     freeze_on_saturation : bool
         Skip the update while the last command was clipped and it would push further out.
+    leak : float
+        Leakage (sigma-modification) [1/s]: :math:`D \leftarrow (1 - \ell_D T) D` before each
+        update (not while frozen); 0 is Eq. 21 without leakage.
     disturbance : {"output", "equation"}
         How :math:`p = \hat p + \delta` enters the prediction: a constant offset on every
         predicted output (default) or a constant equation error of Eq. 9 (propagated by the
@@ -331,7 +339,18 @@ class RecedingHorizonSMC:
         update_weights: str = "previous",
         freeze_on_saturation: bool = True,
         disturbance: str = "output",
+        estimate_weights: str = "current",
+        leak: float = DEFAULT_LEAK,
     ) -> None:
+        self._leak = _INFO["leak"].check(leak)
+        if not self._leak * as_finite("dt", dt) < 1.0:
+            raise ValueError(f"leak must be < 1/dt, got {self._leak!r} 1/s")
+        self._keep = 1.0 - self._leak * as_finite("dt", dt)
+        if estimate_weights not in ("current", "previous"):
+            raise ValueError(
+                f"estimate_weights must be 'current' or 'previous', got {estimate_weights!r}"
+            )
+        self._est_current = estimate_weights == "current"
         if disturbance not in ("output", "equation"):
             raise ValueError(f"disturbance must be 'output' or 'equation', got {disturbance!r}")
         self._output_dist = disturbance == "output"
@@ -673,7 +692,7 @@ class RecedingHorizonSMC:
                     k = self._phi_eff * s
                     bound = self._d_bound
                     d_new = [
-                        min(max(di - k * wi, -bound), bound)
+                        min(max(self._keep * di - k * wi, -bound), bound)
                         for di, wi in zip(self._d, wu, strict=True)
                     ]
             p_hat = 0.0

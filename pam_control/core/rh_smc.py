@@ -170,8 +170,14 @@ PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("update_weights", "previous",
               "Eq. 21 weights: 'previous' (W(s_k-1), Lyapunov-safe) or 'current' (printed)",
               "-", math.nan, math.nan),
+    ParamInfo("disturbance", "output",
+              "how p_hat enters the prediction: 'output' (offset) or 'equation' (Eq. 9 error)",
+              "-", math.nan, math.nan),
 )
-"""The law's parameters: name, default, description, unit, range (plus ``a``, ``b``: ARX)."""
+"""The law's parameters: name, default, description, unit, range (plus ``a``, ``b``: ARX).
+
+String parameters (``update_weights``, ``disturbance``) have a NaN range; their choices are
+in the description."""
 
 _INFO = {p.name: p for p in PARAMETERS}
 

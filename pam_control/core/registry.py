@@ -250,6 +250,49 @@ def _dc_factory(name: str, adaptive: bool) -> Callable[[Mapping[str, Any]], Any]
 _TIMED_USES = ("model.a", "model.b", "model.dead_time", "model.lag_tau", "u_limit",
                "sample_period")
 
+_RH_OWN = ("horizon", "moves", "move_penalty", "k_sw", "alpha", "phi", "d_bound", "meas_noise",
+           "process_noise", "disturbance_noise", "leak")
+"""The receding-horizon law's own parameters exposed per mode (the rest come from the shared
+model and timing, or keep the law's defaults)."""
+
+
+def _rh_specs(name: str, adaptive: bool) -> tuple[ParamSpec, ...]:
+    from pam_control.core.rh_smc import PARAMETERS
+
+    info = {p.name: p for p in PARAMETERS}
+    specs = []
+    for key in _RH_OWN:
+        if key == "phi" and not adaptive:
+            continue
+        p = info[key]
+        finite = math.isfinite(p.high)
+        specs.append(ParamSpec(
+            f"{name}.{key}", p.default, p.description, units=p.unit if p.unit != "-" else "",
+            range=(p.low, p.high) if finite and not (p.open_low or p.open_high) else None,
+            check=_rh_check(p)))
+    return tuple(specs)
+
+
+def _rh_check(info: Any) -> Callable[[Any], str | None]:
+    def check(value: Any) -> str | None:
+        try:
+            info.check(value)
+        except ValueError as exc:
+            return str(exc)
+        return None
+    return check
+
+
+def _rh_factory(name: str, adaptive: bool) -> Callable[[Mapping[str, Any]], Any]:
+    def build(v: Mapping[str, Any]) -> Any:
+        from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
+
+        own = {k: v[f"{name}.{k}"] for k in _RH_OWN if f"{name}.{k}" in v}
+        make = make_rh_afsmc if adaptive else make_rh_smc
+        return make(**model_kwargs(v), **_timing_kwargs(v), **own)
+    return build
+
+
 REGISTRY = Registry((
     ControllerMode(
         "afsmc", "paper: AFSMC (Eq. 16 causal, Eq. 21 adaptive fuzzy estimate)",
@@ -300,6 +343,14 @@ REGISTRY = Registry((
         "smc_dc", "tuned: delay-compensated SMC (Smith predictor on the identified dead time "
         "and lag; not the paper's)", _dc_factory("smc_dc", False),
         params=_dc_specs("smc_dc", False), uses=_TIMED_USES),
+    ControllerMode(
+        "rh_afsmc", "rig-matched: receding-horizon AFSMC (the paper's structure without "
+        "inverting the sampling zero, on the identified dead time and lag; not the paper's "
+        "law, which it equals in its limiting case)", _rh_factory("rh_afsmc", True),
+        params=_rh_specs("rh_afsmc", True), uses=_TIMED_USES),
+    ControllerMode(
+        "rh_smc", "rig-matched: receding-horizon SMC (p_hat = 0; not the paper's law)",
+        _rh_factory("rh_smc", False), params=_rh_specs("rh_smc", False), uses=_TIMED_USES),
 ))
 """The package's controller modes, in ``mode_index`` order."""
 

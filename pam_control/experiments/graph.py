@@ -46,7 +46,7 @@ def run_config(spec: RunSpec, layout: str, executor: str) -> RunConfig:
         set_params={"fake_hardware": {"seed": int(spec.seed)},
                     # the same law as the offline run (Eq. 21 as printed for "afsmc"), with
                     # the rig's regulator timing for the modes that model it
-                    "afsmc_controller": {**fixed, **offline.rig_timing(rig)}})
+                    "afsmc_controller": {**fixed, **offline.rig_timing(rig, spec.latency)}})
 
 
 def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = None

@@ -61,17 +61,19 @@ def controller_names() -> tuple[str, ...]:
     return (*OFFLINE_VARIANTS, *(m for m in REGISTRY.names if m not in OFFLINE_VARIANTS))
 
 
-def rig_timing(params: Any) -> dict[str, float]:
-    """Return the regulator timing identification gives: ``model.dead_time``, ``model.lag_tau``.
+def rig_timing(params: Any, latency: float = 0.0) -> dict[str, float]:
+    """Return the timing identification gives: ``model.dead_time``, ``model.lag_tau`` [s].
 
-    Offline the rig's true values stand in for the identified ones (the identify tool
-    measures them through the graph; ``msg_docs/identify.md``).
+    Offline the rig's true regulator dead time plus the loop's sample-to-valve ``latency``,
+    and its regulator lag, stand in for the identified values (the identify tool measures both
+    through the graph, latency included; ``msg_docs/identify.md``).
     """
-    return {"model.dead_time": float(getattr(params, "valve_dead_time", 0.0)),
+    return {"model.dead_time": float(getattr(params, "valve_dead_time", 0.0)) + latency,
             "model.lag_tau": float(getattr(params, "valve_tau", 0.0))}
 
 
-def build_controller(name: str, rig_params: Any = None, **overrides: Any) -> Any:
+def build_controller(name: str, rig_params: Any = None, latency: float = 0.0,
+                     **overrides: Any) -> Any:
     """Build a controller from the registry, with the Table 2 gains (the defaults).
 
     Parameters
@@ -81,6 +83,8 @@ def build_controller(name: str, rig_params: Any = None, **overrides: Any) -> Any
         :data:`OFFLINE_VARIANTS`.
     rig_params : RigParams, optional
         The rig; its regulator timing configures the modes that model it (:func:`rig_timing`).
+    latency : float
+        Sample-to-valve latency of the loop [s], part of the identified dead time.
     **overrides
         Parameter values by name (``afsmc.phi``, ``model.a``, ...).
 
@@ -100,7 +104,7 @@ def build_controller(name: str, rig_params: Any = None, **overrides: Any) -> Any
         raise ValueError(f"controller: unknown {name!r} (allowed: "
                          f"{', '.join(controller_names())})")
     mode, fixed = OFFLINE_VARIANTS.get(name, (name, {}))
-    timing = rig_timing(rig_params) if rig_params is not None else {}
+    timing = rig_timing(rig_params, latency) if rig_params is not None else {}
     return REGISTRY[mode].build({**default_values(), **fixed, **timing, **overrides})
 
 
@@ -231,7 +235,7 @@ def run_spec(
         Metrics, load-step figures and (optionally) the signals.
     """
     rig = build_rig(spec, preset_loader)
-    controller = build_controller(spec.controller, rig.params)
+    controller = build_controller(spec.controller, rig.params, spec.latency)
     traj = spec.scenario.trajectory(spec.amplitude)
     load_step = None
     if spec.load_step_time is not None:

@@ -19,3 +19,16 @@
     sample_period: 0.005         # the loop's sample time [s], read-only
     joint_name: pam_joint        # read-only
     autostart: true              # read-only
+    joint:                       # range of motion and speed of every reference, read-only
+      min_position: -0.8         # [rad] (inside the controller's joint_limit)
+      max_position: 0.8          # [rad]
+      max_velocity: 5.0          # [rad/s]
+    reference:
+      max_step: 0.0873           # largest change per sample_period [rad] (5 deg), read-only
+      max_stamp_age: 1.0         # external trajectories stamped earlier are refused [s]; 0 = off
+    joint_state_timeout: 0.1     # older joint_states are not "the current angle" [s]
+    tolerance:                   # external trajectories (0 = unchecked)
+      path: 0.1745               # |theta - theta*| while running [rad] (10 deg)
+      goal: 0.0175               # |theta - theta_end| at the goal [rad] (1 deg)
+      stopped_velocity: 0.05     # |dtheta/dt| at the goal [rad/s]
+      goal_time: 1.0             # time after the end to reach the goal [s]; 0 = no limit

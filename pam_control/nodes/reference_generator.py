@@ -5,7 +5,13 @@ Every ``1/publish_rate`` s (steady clock) it publishes on ``reference`` a
 time rounded down to the trajectory's grid, over ``horizon``; ``header.stamp`` is the ROS time
 of ``points[0]``. The controller interpolates y*(t_k) and y*(t_k + T) at each sample stamp
 from it (cubic Hermite), so the reference adds no sample of lag. Trajectories come from
-:mod:`pam_control.core.trajectories` (degrees inside; radians on the topic). See
+:mod:`pam_control.core.trajectories` (degrees inside; radians on the topic).
+
+A planner's ``trajectory`` (any QoS a ``joint_trajectory_controller`` accepts) is checked,
+started from the measured angle (``joint_states``) and supervised against path and goal
+tolerances by :mod:`pam_control.core.trajectory_input`; the outcome goes to
+``trajectory_status`` and ``/diagnostics``. Every reference, parameter-defined or external,
+stays within the ``joint.*`` range of motion and speed and ``reference.max_step``. See
 ``msg_docs/reference_generator.md``.
 """
 
@@ -18,12 +24,14 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from pam_control.core.reference_window import (
-    HermiteTrajectory,
     StartBlend,
     grid_floor_ns,
     sample_trajectory,
@@ -31,12 +39,28 @@ from pam_control.core.reference_window import (
 from pam_control.core.trajectories import (
     MIXED_SINE_A1_DEG,
     Constant,
-    SampledTrajectory,
     make_trajectory,
+)
+from pam_control.core.trajectory_input import (
+    EXECUTING,
+    INVALID_JOINTS,
+    OLD_HEADER_TIMESTAMP,
+    PATH_TOLERANCE_VIOLATED,
+    PREEMPTED,
+    SUCCESSFUL,
+    Outcome,
+    ReferenceLimits,
+    Tolerances,
+    TrajectoryMonitor,
+    TrajectoryRejected,
+    check_points,
+    plan_from_current,
 )
 from pam_control.core.units import DEG_PER_RAD, RAD_PER_DEG
 from pam_control.nodes.common import (
+    ERROR,
     OK,
+    QOS_CONTROL,
     QOS_LATCHED,
     QOS_STREAM,
     WARN,
@@ -51,6 +75,12 @@ from pam_control.nodes.common import (
 NODE_NAME = "reference_generator"
 KINDS: tuple[str, ...] = ("sine", "mixed_sine", "step", "ramp", "chirp", "constant")
 NS_PER_S = 1_000_000_000
+QOS_TRAJECTORY = QoSProfile(depth=10)
+"""``trajectory`` input: reliable, volatile, keep last 10 (rclpy's default, as the
+joint_trajectory_controller subscribes): matches default-QoS *and* transient-local publishers."""
+PRECHECK_SPAN = 60.0
+"""A parameter trajectory is checked against the bounds over at least this long [s] (plus its
+step/ramp/chirp times); every window is checked again before it is published."""
 
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("trajectory", "mixed_sine", "Reference kind (runtime changes of this and the "
@@ -91,6 +121,32 @@ PARAMS: tuple[ParamSpec, ...] = (
               "trajectories", read_only=True),
     ParamSpec("autostart", True, "Start the trajectory at t = 0 when the node starts "
               "(else wait for ~/start or an external trajectory)", read_only=True),
+    ParamSpec("joint.min_position", -0.8, "Range of motion of the reference: lowest angle "
+              "(keep it inside the controller's joint_limit)", units="rad",
+              range=(-2.0 * math.pi, 2.0 * math.pi), read_only=True),
+    ParamSpec("joint.max_position", 0.8, "Range of motion of the reference: highest angle",
+              units="rad", range=(-2.0 * math.pi, 2.0 * math.pi), read_only=True),
+    ParamSpec("joint.max_velocity", 5.0, "Largest reference speed (the paper's mixed sine "
+              "peaks at 1.45 rad/s, the default chirp at 4.4 rad/s)", units="rad/s",
+              range=(1e-3, 100.0), read_only=True),
+    ParamSpec("reference.max_step", 0.0873, "Largest change of the reference over one "
+              "sample_period (5 deg; a step trajectory larger than this is refused)",
+              units="rad", range=(1e-6, 2.0 * math.pi), read_only=True),
+    ParamSpec("reference.max_stamp_age", 1.0, "External trajectories stamped longer ago than "
+              "this are refused (0 = no limit; a zero stamp means now)", units="s",
+              range=(0.0, 3600.0), read_only=True),
+    ParamSpec("joint_state_timeout", 0.1, "A joint_states sample older than this is not the "
+              "current angle (then trajectories start from the current reference)", units="s",
+              range=(1e-3, 10.0)),
+    ParamSpec("tolerance.path", 0.1745, "Path tolerance |theta - theta*| while an external "
+              "trajectory runs (0 = unchecked); violated: hold and report", units="rad",
+              range=(0.0, 2.0 * math.pi)),
+    ParamSpec("tolerance.goal", 0.0175, "Goal tolerance |theta - theta_end| (0 = unchecked)",
+              units="rad", range=(0.0, 2.0 * math.pi)),
+    ParamSpec("tolerance.stopped_velocity", 0.05, "Largest |dtheta/dt| for the goal to count "
+              "as reached (0 = unchecked)", units="rad/s", range=(0.0, 100.0)),
+    ParamSpec("tolerance.goal_time", 1.0, "Time after the trajectory's end to reach the goal "
+              "(0 = wait indefinitely)", units="s", range=(0.0, 3600.0)),
 )
 
 _SHAPE_KEYS = ("trajectory", "amplitude", "frequency", "offset", "phase", "frequency_end",
@@ -140,18 +196,43 @@ def build_trajectory(values: dict[str, Any]) -> Any:
     raise ValueError(f"trajectory must be one of {list(KINDS)}, got {kind!r}")
 
 
-def decode_external(msg: JointTrajectory, joint_name: str, now_ns: int) -> tuple[Any, int]:
-    """Decode a planner's ``trajectory`` message into (trajectory in deg, start time [ns]).
+def limits_deg(values: dict[str, Any]) -> ReferenceLimits:
+    """Return the reference bounds of the parameters, in degrees (the trajectories' unit)."""
+    return ReferenceLimits(
+        position_min=values["joint.min_position"] * DEG_PER_RAD,
+        position_max=values["joint.max_position"] * DEG_PER_RAD,
+        max_velocity=values["joint.max_velocity"] * DEG_PER_RAD,
+        max_step=values["reference.max_step"] * DEG_PER_RAD,
+        sample_period=values["sample_period"], max_stamp_age=values["reference.max_stamp_age"])
 
-    ``header.stamp`` is the start (zero: ``now_ns``); point ``i`` is at its
-    ``time_from_start``. With velocities on every point the trajectory is a cubic Hermite
-    spline through the points, otherwise piecewise linear; it holds the first point before
-    and the last point after them.
+
+def tolerances_deg(values: dict[str, Any]) -> Tolerances:
+    """Return the path/goal tolerances of the parameters, in degrees."""
+    return Tolerances(path=values["tolerance.path"] * DEG_PER_RAD,
+                      goal=values["tolerance.goal"] * DEG_PER_RAD,
+                      stopped_velocity=values["tolerance.stopped_velocity"] * DEG_PER_RAD,
+                      goal_time=values["tolerance.goal_time"])
+
+
+def precheck_span(values: dict[str, Any]) -> float:
+    """How long [s] a parameter trajectory is checked before it starts (its events + 60 s)."""
+    span = PRECHECK_SPAN + values["step_time"] + values["chirp_duration"]
+    if values["trajectory"] == "ramp":
+        span += values["ramp_start"] + abs(values["amplitude"]) / values["ramp_rate"]
+    return span
+
+
+def decode_points(msg: JointTrajectory, joint_name: str
+                  ) -> tuple[list[float], list[float], list[float] | None]:
+    """Decode a planner's ``trajectory`` into (times [s], positions [deg], velocities | None).
+
+    ``joint_names`` must contain ``joint_name`` (or be empty: the first column is used).
+    Velocities are used only when every point has them.
 
     Raises
     ------
-    ValueError
-        Wrong joint, no points, non-finite or non-increasing times (the reason).
+    TrajectoryRejected
+        Wrong joint (``INVALID_JOINTS``), points lacking the joint's column.
     """
     names = list(msg.joint_names)
     if joint_name in names:
@@ -159,20 +240,16 @@ def decode_external(msg: JointTrajectory, joint_name: str, now_ns: int) -> tuple
     elif not names:
         idx = 0
     else:
-        raise ValueError(f"trajectory is for joints {names}, not {joint_name!r}")
-    if not msg.points:
-        raise ValueError("trajectory has no points")
-    start = stamp_to_ns(msg.header.stamp) or now_ns
+        raise TrajectoryRejected(f"trajectory is for joints {names}, not {joint_name!r}",
+                                 INVALID_JOINTS)
     try:
         times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
         pos = [p.positions[idx] * DEG_PER_RAD for p in msg.points]
-        has_vel = all(len(p.velocities) > idx for p in msg.points)
-        vel = [p.velocities[idx] * DEG_PER_RAD for p in msg.points] if has_vel else []
+        has_vel = bool(msg.points) and all(len(p.velocities) > idx for p in msg.points)
+        vel = [p.velocities[idx] * DEG_PER_RAD for p in msg.points] if has_vel else None
     except IndexError:
-        raise ValueError(f"trajectory points lack joint index {idx}") from None
-    if has_vel:
-        return HermiteTrajectory(times, pos, vel), start
-    return SampledTrajectory(times, pos), start
+        raise TrajectoryRejected(f"trajectory points lack joint index {idx}") from None
+    return times, pos, vel
 
 
 def _answer(action: Any, response: Trigger.Response) -> Trigger.Response:
@@ -186,7 +263,7 @@ def _answer(action: Any, response: Trigger.Response) -> Trigger.Response:
 
 
 class ReferenceGenerator(Node):
-    """Publishes reference windows; ``~/start``, ``~/stop``; external ``trajectory`` input.
+    """Publishes reference windows; ``~/start``, ``~/stop``, ``~/realign``; ``trajectory`` in.
 
     States: ``idle`` (nothing published: no command from the controller), ``running``
     (the parameter trajectory), ``stopped`` (constant windows at the held position),
@@ -207,20 +284,30 @@ class ReferenceGenerator(Node):
         self._joint = p["joint_name"]
         self._period_ns = round(p["point_spacing"] * NS_PER_S)
         self._clock = self.get_clock()
+        self.limits = limits_deg(p.values)
+        self.tolerances = tolerances_deg(p.values)
         self.state = "idle"
         self._traj: Any = None
         self._origin_ns = 0
+        self._monitor: TrajectoryMonitor | None = None
+        self._measured: tuple[int, float, float] | None = None  # stamp [ns], deg, deg/s
         self.windows_published = 0
+        self.windows_refused = 0
         self.trajectories_accepted = 0
         self.trajectories_rejected = 0
+        self.outcome: Outcome | None = None
         self._cost_ns: list[int] = []
         self._msg = JointTrajectory()
         self._build_message()
         self._pub = self.create_publisher(JointTrajectory, "reference", QOS_STREAM)
+        self._status_pub = self.create_publisher(DiagnosticStatus, "trajectory_status",
+                                                 QOS_LATCHED)
         self.create_subscription(JointTrajectory, "trajectory", self._on_trajectory,
-                                 QOS_LATCHED)
+                                 QOS_TRAJECTORY)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, QOS_CONTROL)
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/stop", self._on_stop)
+        self.create_service(Trigger, "~/realign", self._on_realign)
         self.diagnostics = Diagnostics(self, self._fill_diagnostics, hardware_id=self._joint)
         self._timer = self.create_timer(1.0 / p["publish_rate"], self._publish_window,
                                         clock=steady_clock())
@@ -236,14 +323,25 @@ class ReferenceGenerator(Node):
                     f"2 sample_period + point_spacing = {minimum:.4f} s, or windows stop "
                     "covering t_k + T")
         try:
-            build_trajectory(values)
+            limits = limits_deg(values)
+            tolerances_deg(values)
+            traj = build_trajectory(values)
         except ValueError as exc:
             return str(exc)
+        if limits.max_step < limits.max_velocity * limits.sample_period:
+            return (f"reference.max_step {values['reference.max_step']} rad is below "
+                    f"joint.max_velocity x sample_period: it would refuse smooth references")
+        reason = limits.check_trajectory(traj, 0.0, precheck_span(values))
+        if reason:
+            return f"{values['trajectory']} trajectory breaks the reference bounds: {reason} [deg]"
         return None
 
     def _on_params(self, changed: dict[str, Any]) -> None:
         if "horizon" in changed:
             self._build_message()
+        if any(k.startswith("tolerance.") for k in changed):
+            self.tolerances = tolerances_deg(self.params.values)
+            self.get_logger().info("tolerances changed: apply to the next trajectory")
         shape = sorted(k for k in changed if k in _SHAPE_KEYS)
         if shape:
             self.get_logger().info(f"{shape} changed: takes effect on the next ~/start")
@@ -261,13 +359,27 @@ class ReferenceGenerator(Node):
         self._msg.points = points
         self._offsets = np.arange(n) * (self._period_ns / NS_PER_S)
 
-    # ------------------------------------------------------------------ control
+    # ------------------------------------------------------------------ state
     def current_position_deg(self, now_ns: int | None = None) -> float | None:
         """Return the reference position [deg] now, or ``None`` when idle."""
         if self._traj is None:
             return None
         now = self._clock.now().nanoseconds if now_ns is None else now_ns
         return float(self._traj.position((now - self._origin_ns) / NS_PER_S))
+
+    def _reference_velocity_deg(self, now_ns: int) -> float:
+        if self._traj is None:
+            return 0.0
+        return float(self._traj.velocity((now_ns - self._origin_ns) / NS_PER_S))
+
+    def measured_deg(self, now_ns: int | None = None) -> float | None:
+        """Return the joint angle of the last ``joint_states`` [deg] if fresh, else ``None``."""
+        if self._measured is None:
+            return None
+        now = self._clock.now().nanoseconds if now_ns is None else now_ns
+        if now - self._measured[0] > self.params["joint_state_timeout"] * NS_PER_S:
+            return None
+        return self._measured[1]
 
     @property
     def origin_ns(self) -> int:
@@ -279,18 +391,44 @@ class ReferenceGenerator(Node):
         """The active trajectory (degrees), or ``None`` when idle."""
         return self._traj
 
+    def _switch(self, traj: Any, origin_ns: int, state: str, reason: str) -> None:
+        """Make ``traj`` the reference (ending a supervised external trajectory first)."""
+        if self._monitor is not None:
+            out = self._monitor.preempt(reason, (origin_ns - self._origin_ns) / NS_PER_S)
+            if out is not None:
+                self._report(out)
+            self._monitor = None
+        self._traj, self._origin_ns, self.state = traj, origin_ns, state
+
+    # ------------------------------------------------------------------ control
     def start(self) -> str:
-        """(Re)start the parameter trajectory at t = 0, blending from a held position."""
+        """(Re)start the parameter trajectory at t = 0, blending from the joint's angle.
+
+        The blend starts at the measured angle (fresh ``joint_states``), else at the current
+        reference, else the trajectory starts as defined.
+
+        Raises
+        ------
+        ValueError
+            The blended start would break the reference bounds (the reason).
+        """
         now = self._clock.now().nanoseconds
         base = build_trajectory(self.params.values)
-        hold = self.current_position_deg(now)
+        measured = self.measured_deg(now)
+        hold = measured if measured is not None else self.current_position_deg(now)
         blend = self.params["start_blend"]
-        self._traj = StartBlend(base, hold, blend) if hold is not None else base
-        self._origin_ns = now
-        self.state = "running"
+        traj = StartBlend(base, hold, blend) if hold is not None else base
+        reason = self.limits.check_trajectory(traj, 0.0, max(blend, self.params["horizon"]),
+                                              range_from=blend)
+        if reason:
+            raise ValueError(f"~/start refused: the start from {hold} deg breaks the reference "
+                             f"bounds: {reason} [deg] (raise start_blend?)")
+        self._switch(traj, now, "running", "preempted by ~/start")
         text = f"started {self.params['trajectory']} at t = 0"
         if hold is not None and blend > 0.0:
-            text += f" (blending from {hold * RAD_PER_DEG:.4f} rad over {blend} s)"
+            source = "the measured angle" if measured is not None else "the reference"
+            text += (f" (blending from {source} {hold * RAD_PER_DEG:.4f} rad over "
+                     f"{blend} s)")
         self.get_logger().info(text)
         self._publish_window()
         return text
@@ -300,12 +438,24 @@ class ReferenceGenerator(Node):
         hold = self.current_position_deg()
         if hold is None:
             raise ValueError("not started: nothing to hold")
-        self._traj = Constant(hold)
-        self.state = "stopped"
+        self._hold(hold, "stopped", "preempted by ~/stop")
         text = f"stopped: holding {hold * RAD_PER_DEG:.4f} rad"
         self.get_logger().info(text)
-        self._publish_window()
         return text
+
+    def realign(self) -> str:
+        """Hold the *measured* angle (for a controller reset: no error left to latch again)."""
+        measured = self.measured_deg()
+        if measured is None:
+            raise ValueError("no fresh joint_states: the joint angle is unknown")
+        self._hold(self.limits.clamp(measured), "stopped", "preempted by ~/realign")
+        text = f"realigned: holding the measured angle {measured * RAD_PER_DEG:.4f} rad"
+        self.get_logger().info(text)
+        return text
+
+    def _hold(self, hold_deg: float, state: str, reason: str) -> None:
+        self._switch(Constant(hold_deg), self._clock.now().nanoseconds, state, reason)
+        self._publish_window()
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
@@ -315,21 +465,110 @@ class ReferenceGenerator(Node):
                  ) -> Trigger.Response:
         return _answer(self.stop, response)
 
+    def _on_realign(self, request: Trigger.Request, response: Trigger.Response
+                    ) -> Trigger.Response:
+        return _answer(self.realign, response)
+
+    # ------------------------------------------------------------------ external input
+    def plan_external(self, msg: JointTrajectory, now_ns: int) -> tuple[Any, int]:
+        """Check a planner's trajectory and plan it from the current state.
+
+        Returns
+        -------
+        (HermiteTrajectory in deg, start time [ns])
+
+        Raises
+        ------
+        TrajectoryRejected
+            With the reason and the FollowJointTrajectory error code.
+        """
+        times, pos, vel = decode_points(msg, self._joint)
+        check_points(times, pos, vel, self.limits)
+        stamp = stamp_to_ns(msg.header.stamp)
+        start = stamp or now_ns
+        age = (now_ns - start) / NS_PER_S
+        if stamp and self.limits.max_stamp_age > 0.0 and age > self.limits.max_stamp_age:
+            raise TrajectoryRejected(
+                f"header.stamp is {age:.3f} s old (reference.max_stamp_age "
+                f"{self.limits.max_stamp_age} s)", OLD_HEADER_TIMESTAMP)
+        y0 = self.measured_deg(now_ns)
+        if y0 is None:
+            y0 = self.current_position_deg(now_ns)
+        if y0 is None:
+            raise TrajectoryRejected("the joint angle is unknown (no fresh joint_states, no "
+                                     "reference): cannot start from the current state")
+        v0 = self._reference_velocity_deg(now_ns) if self.state != "stopped" else 0.0
+        traj = plan_from_current(times, pos, vel, age, (y0, v0))
+        first = float(traj.times[1]) if traj.times.size > 1 else 0.0
+        reason = self.limits.check_trajectory(traj, float(traj.times[0]), traj.end_time,
+                                              range_from=first)
+        if reason:
+            raise TrajectoryRejected(f"from the current angle {y0:.3f} deg: {reason} [deg]")
+        return traj, start
+
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        now = self._clock.now().nanoseconds
         try:
-            traj, start = decode_external(msg, self._joint, self._clock.now().nanoseconds)
-        except ValueError as exc:
+            traj, start = self.plan_external(msg, now)
+        except TrajectoryRejected as exc:
             self.trajectories_rejected += 1
+            self._report(Outcome(exc.code, f"refused: {exc}"))
             self.diagnostics.fault("trajectory_rejected", f"external trajectory rejected: {exc}",
                                    level=WARN)
             return
-        self._traj = traj
-        self._origin_ns = start
-        self.state = "external"
+        self._switch(traj, start, "external", "preempted by a new trajectory")
         self.trajectories_accepted += 1
-        self.get_logger().info(f"external trajectory: {len(msg.points)} points, "
-                               f"{traj.end_time:.3f} s")
+        self._monitor = TrajectoryMonitor(self.tolerances, traj.end_time,
+                                          float(traj.positions[-1]))
+        self._report(self._monitor.outcome)
+        self.get_logger().info(
+            f"external trajectory: {len(msg.points)} points, ends {traj.end_time:.3f} s after "
+            f"its start, from the current angle {traj.positions[0] * RAD_PER_DEG:.4f} rad")
         self._publish_window()
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        names = msg.name
+        try:
+            idx = names.index(self._joint) if len(names) else 0
+            y = msg.position[idx] * DEG_PER_RAD
+        except (ValueError, IndexError):
+            return
+        v = msg.velocity[idx] * DEG_PER_RAD if len(msg.velocity) > idx else 0.0
+        stamp = stamp_to_ns(msg.header.stamp) or self._clock.now().nanoseconds
+        self._measured = (stamp, y, v)
+        monitor = self._monitor
+        if monitor is not None and self._traj is not None:
+            t = (stamp - self._origin_ns) / NS_PER_S
+            out = monitor.update(t, y, v, float(self._traj.position(t)))
+            if out is not None:
+                self._finish(out)
+
+    def _finish(self, out: Outcome) -> None:
+        """End a supervised trajectory: report it; a path violation holds the reference."""
+        self._monitor = None
+        self._report(out)
+        if out.code == PATH_TOLERANCE_VIOLATED:
+            hold = self.current_position_deg()
+            self._hold(hold if hold is not None else 0.0, "stopped", "")
+        if out.code != SUCCESSFUL:
+            self.diagnostics.fault("trajectory_failed", f"trajectory {out.name}: {out.message}",
+                                   level=ERROR)
+
+    def _report(self, out: Outcome) -> None:
+        """Publish ``out`` on ``trajectory_status`` (and log the final ones)."""
+        self.outcome = out
+        level = OK if out.code in (SUCCESSFUL, EXECUTING) else WARN if out.code == PREEMPTED \
+            else ERROR
+        status = DiagnosticStatus(level=bytes([level]), name=f"{self.diagnostics.name}/trajectory",
+                                  message=f"{out.name}: {out.message}", hardware_id=self._joint)
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ("result", out.name), ("error_code", out.code),
+            ("trajectory", self.trajectories_accepted),
+            ("error_rad", f"{out.error * RAD_PER_DEG:.6g}"), ("t_s", f"{out.t:.6g}"))]
+        self._status_pub.publish(status)
+        if out.code == SUCCESSFUL:
+            self.get_logger().info(f"trajectory {out.name}: {out.message}")
+            self.diagnostics.publish()
 
     # ------------------------------------------------------------------ output
     def _publish_window(self) -> None:
@@ -337,9 +576,22 @@ class ReferenceGenerator(Node):
             return
         t_enter = time.perf_counter_ns()
         now = self._clock.now().nanoseconds
+        if self._monitor is not None:
+            out = self._monitor.check_time((now - self._origin_ns) / NS_PER_S)
+            if out is not None:
+                self._finish(out)
+                return
         t0 = grid_floor_ns(now, self._origin_ns, self._period_ns)
         rel = (t0 - self._origin_ns) / NS_PER_S + self._offsets
         pos, vel = sample_trajectory(self._traj, rel)
+        reason = self.limits.check_samples(rel, pos, vel, range_from=self._range_from())
+        if reason:
+            self.windows_refused += 1
+            self.diagnostics.fault("reference_bounds", f"reference window refused, holding: "
+                                   f"{reason} [deg]", level=ERROR)
+            hold = self.limits.clamp(float(pos[0]))
+            self._hold(hold, "stopped", f"reference bounds: {reason}")
+            return
         pos = (pos * RAD_PER_DEG).tolist()
         vel = (vel * RAD_PER_DEG).tolist()
         msg = self._msg
@@ -352,18 +604,32 @@ class ReferenceGenerator(Node):
         self._cost_ns.append(time.perf_counter_ns() - t_enter)
         del self._cost_ns[:-500]
 
+    def _range_from(self) -> float:
+        """Relative time from which the window's range is checked (way back in is allowed)."""
+        traj = self._traj
+        if isinstance(traj, StartBlend):
+            return traj.duration
+        times = getattr(traj, "times", None)
+        if self.state == "external" and times is not None and len(times) > 1:
+            return float(times[1])
+        return -math.inf
+
     def _fill_diagnostics(self) -> tuple[int, str, dict[str, Any]]:
         cost = np.asarray(self._cost_ns, dtype=float)
+        out = self.outcome
         values: dict[str, Any] = {
             "state": self.state,
             "trajectory": self.params["trajectory"] if self.state != "external" else "external",
             "t_s": ((self._clock.now().nanoseconds - self._origin_ns) / NS_PER_S
                     if self._traj is not None else math.nan),
             "windows_published": self.windows_published,
+            "windows_refused": self.windows_refused,
             "window_points": len(self._msg.points),
             "horizon_s": self.params["horizon"],
             "trajectories_accepted": self.trajectories_accepted,
             "trajectories_rejected": self.trajectories_rejected,
+            "last_outcome": f"{out.name}: {out.message}" if out else "none",
+            "measured_rad": (self._measured[1] * RAD_PER_DEG if self._measured else math.nan),
             "publish_cost_p50_us": float(np.median(cost)) * 1e-3 if cost.size else math.nan,
             "publish_cost_max_us": float(cost.max()) * 1e-3 if cost.size else math.nan,
         }

@@ -12,6 +12,7 @@
       direction: 1                # +1 | -1
       min_counts: 1               # [counts] plausible range: the rails mean an open/shorted wiper
       max_counts: 4094            # [counts]
+    velocity_cutoff: 10.0         # low-pass of the backward difference [Hz] (JointState.velocity)
     max_consecutive_misses: 3     # missed samples in a row before ERROR (one miss: WARN)
     heartbeat_timeout: 0.35       # [s] ADC module heartbeat consumer time
     # CAN bus, read-only; must be identical in every CAN-side node on one bus

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import uuid
 from collections.abc import Iterator
 from typing import Any
@@ -178,3 +179,26 @@ def test_deactivate_stops_sampling(bench: Any) -> None:
     assert len(b.samples) == n
     b.sensor.trigger_activate()
     assert spin_until(b.executor, lambda: len(b.samples) >= n + 3, 2.0)
+
+
+class DitherPot(Pot):
+    """One ADC count of noise: 2148, 2149, 2148, ... (a raw difference gives ±0.23 rad/s)."""
+
+    def __init__(self) -> None:
+        super().__init__(2148)
+        self.n = 0
+
+    def sample_adc(self, at: float | None = None) -> int:
+        self.n += 1
+        return 2148 + self.n % 2
+
+
+def test_velocity_is_filtered_and_effort_unused(bench: Any) -> None:
+    b = bench(DitherPot())
+    assert spin_until(b.executor, lambda: len(b.samples) >= 60, 3.0)
+    vel = [m.velocity[0] for _, m in b.samples[20:]]
+    raw = RAD_PER_COUNT / 0.005  # 0.23 rad/s per count at 5 ms
+    # first-order low-pass at 10 Hz: an alternating count swings v by a/(2-a) of the raw value
+    a = 1.0 - math.exp(-2 * math.pi * 10.0 * 0.005)
+    assert max(abs(v) for v in vel) < 1.5 * a / (2 - a) * raw < 0.3 * raw
+    assert all(len(m.effort) == 0 for _, m in b.samples)

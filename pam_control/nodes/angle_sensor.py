@@ -3,12 +3,14 @@ r"""angle_sensor: the loop's 200 Hz sampling clock; potentiometer ADC over CAN -
 Each steady-clock tick reads the ROS clock (the sample stamp), sends SYNC, waits up to
 ``sample_timeout`` for the ADC module's TPDO1 answering it, checks it and publishes
 
-.. math:: \theta = d \, (c - c_0) \, k, \qquad
-          \dot\theta_k = \frac{\theta_k - \theta_{k-1}}{t_k - t_{k-1}}
+.. math:: \theta = d \, (c - c_0) \, k
 
 (``c`` counts, ``c_0 = calibration.offset_counts``, ``k = calibration.rad_per_count`` [rad],
-``d = calibration.direction``). A missing, flagged or out-of-range reading publishes nothing:
-it is counted and reported on ``/diagnostics`` (WARN, ERROR after ``max_consecutive_misses``).
+``d = calibration.direction``) with a velocity filtered by
+:class:`pam_control.core.velocity_filter.VelocityFilter` (first-order low-pass of the
+backward difference, cut-off ``velocity_cutoff``); ``effort`` stays empty. A missing,
+flagged or out-of-range reading publishes nothing: it is counted and reported on
+``/diagnostics`` (WARN, ERROR after ``max_consecutive_misses``).
 Details: ``msg_docs/angle_sensor.md``.
 """
 
@@ -24,6 +26,7 @@ from sensor_msgs.msg import JointState
 from pam_control.canbus.bus import CanBusError
 from pam_control.canbus.client import AdcClient, drain
 from pam_control.canbus.codec import ADC_STATUS_OVERRANGE, ADC_STATUS_SENSOR_FAULT, FrameDecoder
+from pam_control.core.velocity_filter import VelocityFilter
 from pam_control.nodes.common import (
     ERROR,
     OK,
@@ -77,6 +80,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "shorted wiper)", range=(0, 65535), units="counts"),
     ParamSpec("calibration.max_counts", 4094, "highest plausible reading", range=(0, 65535),
               units="counts"),
+    ParamSpec("velocity_cutoff", 10.0, "cut-off of the first-order low-pass on the backward "
+              "difference that gives JointState.velocity (1 ADC count is 0.23 rad/s raw at "
+              "5 ms; 10 Hz: 0.062 rad/s, 16 ms delay)", range=(0.1, 1000.0), units="Hz"),
     ParamSpec("max_consecutive_misses", 3, "consecutive missing/invalid samples before ERROR",
               range=(1, 100000)),
     ParamSpec("heartbeat_timeout", 0.35, "ADC module heartbeat consumer time",
@@ -128,6 +134,7 @@ class AngleSensor(ReleasingLifecycleNode):
         self._last_theta = 0.0
         self._last_counts = -1
         self._throttle = Throttle(1.0)
+        self._velocity = VelocityFilter(self._params["velocity_cutoff"])
         self._on_params({})
         self._diag = Diagnostics(self, self._fill, hardware_id=(
             f"{self._params['can.interface']}:{self._params['can.channel']}"
@@ -154,6 +161,7 @@ class AngleSensor(ReleasingLifecycleNode):
         self._gain = p["calibration.direction"] * p["calibration.rad_per_count"]
         self._cmin, self._cmax = p["calibration.min_counts"], p["calibration.max_counts"]
         self._max_misses = p["max_consecutive_misses"]
+        self._velocity.cutoff_hz = p["velocity_cutoff"]
 
     # --- hot path -------------------------------------------------------------------------
     def _on_tick(self) -> None:
@@ -179,10 +187,10 @@ class AngleSensor(ReleasingLifecycleNode):
                        f"[{self._cmin}, {self._cmax}]")
             return
         theta = self._gain * (counts - self._offset)
-        dt_ns = stamp_ns - self._last_ns
+        if not self._last_ns:  # first sample since activation
+            self._velocity.reset()
         msg = self._msg
-        msg.velocity[0] = (theta - self._last_theta) * 1e9 / dt_ns \
-            if self._last_ns and dt_ns > 0 else 0.0
+        msg.velocity[0] = self._velocity.update(stamp_ns, theta)
         msg.position[0] = theta
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         self._pub.publish(msg)

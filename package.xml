@@ -24,9 +24,14 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- launch/pam_control.launch.py (ros2 launch) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
 
+  <!-- Every key must resolve with rosdep: test/test_package.py checks them against a
+       documented allow-list. ruff (the lint test) has no rosdep key: it comes from
+       requirements/*.txt, and the lint test skips where it is not installed. -->
   <test_depend>python3-pytest</test_depend>
-  <test_depend>ruff</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -60,6 +60,7 @@ def test_every_entry_point_resolves_and_prints_help(name: str) -> None:
 
 
 def test_ruff_lint_and_docstyle() -> None:
+    pytest.importorskip("ruff", reason="ruff comes from requirements/*.txt (no rosdep key)")
     done = subprocess.run(
         [sys.executable, "-m", "ruff", "check", "--no-cache", "pam_control", "test",
          "benchmarks"], cwd=REPO, capture_output=True, text=True, timeout=120)

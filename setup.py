@@ -16,6 +16,10 @@ EXECUTABLES = {
     "experiments": "pam_control.experiments.cli:main",
 }
 
+CAN_INTERFACES = {
+    "pam_unix": "pam_control.canbus.unixbus:UnixSocketBus",
+}
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -35,5 +39,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()],
+        # python-can interface plugins: can.Bus(interface="pam_unix") / can.interface:=pam_unix
+        "can.interface": [f"{name} = {target}" for name, target in CAN_INTERFACES.items()],
     },
 )

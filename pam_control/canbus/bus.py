@@ -12,10 +12,12 @@ from typing import Any
 
 import can
 
-__all__ = ["INPROC", "CanBusError", "Timebase", "make_message", "open_bus"]
+__all__ = ["INPROC", "UNIX", "CanBusError", "Timebase", "make_message", "open_bus"]
 
 INPROC = "inproc"
 """Interface name of :class:`pam_control.canbus.inproc.InProcessBus`."""
+UNIX = "pam_unix"
+"""Interface name of :class:`pam_control.canbus.unixbus.UnixSocketBus` (cross-process)."""
 
 
 class CanBusError(RuntimeError):
@@ -42,7 +44,8 @@ def open_bus(
     interface
         python-can interface name (``virtual``, ``socketcan``, ``pcan``, ``kvaser``, ...), or
         ``inproc``: pam_control's in-process bus (:mod:`pam_control.canbus.inproc`), on which
-        the fake rig's emulated modules answer in the sender's thread.
+        the fake rig's emulated modules answer in the sender's thread; ``pam_unix``: the
+        machine-local cross-process bus (:mod:`pam_control.canbus.unixbus`).
     channel
         Channel name of that interface (``can0``, ``vcan0``, any string for ``virtual``).
     bitrate
@@ -65,6 +68,10 @@ def open_bus(
         The interface's backend failed to open the channel (message includes the cause
         and a hint).
     """
+    if interface == UNIX:
+        from pam_control.canbus.unixbus import UnixSocketBus
+
+        return UnixSocketBus(channel, **kw)  # no entry point needed (source checkouts)
     if interface == INPROC:
         if channel is None or (isinstance(channel, str) and not channel.strip()):
             raise ValueError(f"CAN channel must be a non-empty name, got {channel!r}")

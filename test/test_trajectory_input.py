@@ -139,3 +139,16 @@ def test_monitor_success_path_and_goal_failures() -> None:
     assert m.preempt("new trajectory").code == PREEMPTED
     with pytest.raises(ValueError, match="goal_time"):
         Tolerances(goal_time=-1.0)
+
+
+def test_reference_parameters_are_checked_without_ros() -> None:
+    from pam_control.core.reference_params import check_parameters
+    from pam_control.nodes.reference_generator import PARAMS
+
+    values = {spec.name: spec.default for spec in PARAMS}
+    assert check_parameters(values) is None  # the shipped defaults pass
+    assert "max_step" in check_parameters({**values, "reference.max_step": 0.001})
+    assert "horizon" in check_parameters({**values, "horizon": 0.1})
+    assert "position_min" in check_parameters({**values, "joint.min_position": 1.0})
+    step = {**values, "trajectory": "step", "amplitude": 0.3, "step_time": 100.0}
+    assert "max_step" in check_parameters(step)  # a step long after the first minute too

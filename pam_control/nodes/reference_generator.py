@@ -31,16 +31,19 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pam_control.core.reference_params import (
+    KINDS,
+    build_trajectory,
+    check_parameters,
+    limits_deg,
+    tolerances_deg,
+)
 from pam_control.core.reference_window import (
     StartBlend,
     grid_floor_ns,
     sample_trajectory,
 )
-from pam_control.core.trajectories import (
-    MIXED_SINE_A1_DEG,
-    Constant,
-    make_trajectory,
-)
+from pam_control.core.trajectories import Constant
 from pam_control.core.trajectory_input import (
     EXECUTING,
     INVALID_JOINTS,
@@ -49,8 +52,6 @@ from pam_control.core.trajectory_input import (
     PREEMPTED,
     SUCCESSFUL,
     Outcome,
-    ReferenceLimits,
-    Tolerances,
     TrajectoryMonitor,
     TrajectoryRejected,
     check_points,
@@ -73,14 +74,10 @@ from pam_control.nodes.common import (
 )
 
 NODE_NAME = "reference_generator"
-KINDS: tuple[str, ...] = ("sine", "mixed_sine", "step", "ramp", "chirp", "constant")
 NS_PER_S = 1_000_000_000
 QOS_TRAJECTORY = QoSProfile(depth=10)
 """``trajectory`` input: reliable, volatile, keep last 10 (rclpy's default, as the
 joint_trajectory_controller subscribes): matches default-QoS *and* transient-local publishers."""
-PRECHECK_SPAN = 60.0
-"""A parameter trajectory is checked against the bounds over at least this long [s] (plus its
-step/ramp/chirp times); every window is checked again before it is published."""
 
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("trajectory", "mixed_sine", "Reference kind (runtime changes of this and the "
@@ -151,75 +148,6 @@ PARAMS: tuple[ParamSpec, ...] = (
 
 _SHAPE_KEYS = ("trajectory", "amplitude", "frequency", "offset", "phase", "frequency_end",
                "chirp_duration", "step_time", "ramp_rate", "ramp_start")
-
-
-def build_trajectory(values: dict[str, Any]) -> Any:
-    """Build the parameter-defined trajectory, in degrees (the core's units).
-
-    Parameters
-    ----------
-    values : dict
-        Parameter values by name (angles in rad, as declared).
-
-    Returns
-    -------
-    TrajectoryBase
-        From :func:`pam_control.core.trajectories.make_trajectory`.
-
-    Raises
-    ------
-    ValueError
-        Invalid combination (e.g. a non-positive frequency); the message names it.
-    """
-    kind = values["trajectory"]
-    amp = values["amplitude"] * DEG_PER_RAD
-    off = values["offset"] * DEG_PER_RAD
-    if kind == "sine":
-        return make_trajectory("sine", amplitude=amp, frequency=values["frequency"],
-                               offset=off, phase=values["phase"])
-    if kind == "mixed_sine":
-        return make_trajectory("mixed_sine", frequency=values["frequency"],
-                               scale=amp / MIXED_SINE_A1_DEG, offset=off)
-    if kind == "step":
-        return make_trajectory("step", final=off + amp, initial=off,
-                               t_step=values["step_time"])
-    if kind == "ramp":
-        return make_trajectory("ramp", final=off + amp, initial=off,
-                               rate=values["ramp_rate"] * DEG_PER_RAD,
-                               t_start=values["ramp_start"])
-    if kind == "chirp":
-        return make_trajectory("chirp", amplitude=amp, f0=values["frequency"],
-                               f1=values["frequency_end"], duration=values["chirp_duration"],
-                               offset=off, phase=values["phase"])
-    if kind == "constant":
-        return make_trajectory("constant", value=off)
-    raise ValueError(f"trajectory must be one of {list(KINDS)}, got {kind!r}")
-
-
-def limits_deg(values: dict[str, Any]) -> ReferenceLimits:
-    """Return the reference bounds of the parameters, in degrees (the trajectories' unit)."""
-    return ReferenceLimits(
-        position_min=values["joint.min_position"] * DEG_PER_RAD,
-        position_max=values["joint.max_position"] * DEG_PER_RAD,
-        max_velocity=values["joint.max_velocity"] * DEG_PER_RAD,
-        max_step=values["reference.max_step"] * DEG_PER_RAD,
-        sample_period=values["sample_period"], max_stamp_age=values["reference.max_stamp_age"])
-
-
-def tolerances_deg(values: dict[str, Any]) -> Tolerances:
-    """Return the path/goal tolerances of the parameters, in degrees."""
-    return Tolerances(path=values["tolerance.path"] * DEG_PER_RAD,
-                      goal=values["tolerance.goal"] * DEG_PER_RAD,
-                      stopped_velocity=values["tolerance.stopped_velocity"] * DEG_PER_RAD,
-                      goal_time=values["tolerance.goal_time"])
-
-
-def precheck_span(values: dict[str, Any]) -> float:
-    """How long [s] a parameter trajectory is checked before it starts (its events + 60 s)."""
-    span = PRECHECK_SPAN + values["step_time"] + values["chirp_duration"]
-    if values["trajectory"] == "ramp":
-        span += values["ramp_start"] + abs(values["amplitude"]) / values["ramp_rate"]
-    return span
 
 
 def decode_points(msg: JointTrajectory, joint_name: str
@@ -316,25 +244,7 @@ class ReferenceGenerator(Node):
 
     # ------------------------------------------------------------------ parameters
     def _cross_check(self, values: dict[str, Any]) -> str | None:
-        minimum = (1.0 / values["publish_rate"] + 2.0 * values["sample_period"]
-                   + values["point_spacing"])
-        if values["horizon"] < minimum - 1e-12:
-            return (f"horizon ({values['horizon']} s) must be >= 1/publish_rate + "
-                    f"2 sample_period + point_spacing = {minimum:.4f} s, or windows stop "
-                    "covering t_k + T")
-        try:
-            limits = limits_deg(values)
-            tolerances_deg(values)
-            traj = build_trajectory(values)
-        except ValueError as exc:
-            return str(exc)
-        if limits.max_step < limits.max_velocity * limits.sample_period:
-            return (f"reference.max_step {values['reference.max_step']} rad is below "
-                    f"joint.max_velocity x sample_period: it would refuse smooth references")
-        reason = limits.check_trajectory(traj, 0.0, precheck_span(values))
-        if reason:
-            return f"{values['trajectory']} trajectory breaks the reference bounds: {reason} [deg]"
-        return None
+        return check_parameters(values)
 
     def _on_params(self, changed: dict[str, Any]) -> None:
         if "horizon" in changed:

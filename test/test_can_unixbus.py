@@ -138,7 +138,7 @@ def test_registered_as_a_python_can_interface(channel, tmp_path) -> None:
     code = textwrap.dedent(f"""
         import can
         assert {INTERFACE!r} in can.VALID_INTERFACES, sorted(can.VALID_INTERFACES)
-        from pam_control.nodes.common import _check_can_interface
+        from pam_control.nodes.can_params import _check_can_interface
         assert _check_can_interface({INTERFACE!r}) is None
         from pam_control.canbus.bus import open_bus
         a = open_bus({INTERFACE!r}, {channel!r}, 500000)
@@ -159,7 +159,7 @@ def test_fake_rig_and_drivers_in_separate_processes(ros_context, processes, chan
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    from pam_control.nodes.common import QOS_CONTROL, QOS_STREAM
+    from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
 
     site = _entry_point_path(tmp_path)
     env = {"PYTHONPATH": f"{REPO}{os.pathsep}{site}", "PAM_CAN_DIR": os.environ["PAM_CAN_DIR"]}

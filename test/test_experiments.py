@@ -63,7 +63,7 @@ def test_make_runs_validation() -> None:
     assert len(specs) == 6 * 2 * 2 and specs[0].key == "paper/sine-0.1/afsmc"
     assert len({s.key for s in specs}) == len(specs)
     with pytest.raises(ValueError, match="^controllers:"):
-        make_runs(select_scenarios("fig9"), controllers=["pid"])
+        make_runs(select_scenarios("fig9"), controllers=["lqr"])
     with pytest.raises(ValueError, match="^duration:"):
         make_runs(select_scenarios("fig9"), duration=0.0)
 
@@ -199,12 +199,6 @@ def test_figures_and_csv(tmp_path) -> None:
     assert "paper_sine-0.5_afsmc.csv" in names
     with open(out_dir / "paper_fig5.png", "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
-
-
-def test_graph_mode_without_the_graph_module(monkeypatch, capsys) -> None:
-    monkeypatch.setattr(cli, "GRAPH_MODULE", "pam_control.experiments._no_such_graph")
-    assert cli.main(["--mode", "graph", "--scenarios", "sine-1", "--duration", "1"]) == 2
-    assert "graph mode: not available yet" in capsys.readouterr().err
 
 
 def test_graph_hook_evaluates_like_offline(monkeypatch) -> None:

@@ -20,11 +20,12 @@ import numpy as np
 import pytest
 from pam_test_utils import REPO, spin_until
 
-from pam_control.bringup import Graph, RunConfig
 from pam_control.core import metrics
 from pam_control.core.trajectories import make_trajectory
 from pam_control.core.units import DEG_PER_RAD, P0_PA
 from pam_control.experiments.offline import build_controller
+from pam_control.launcher.config import RunConfig
+from pam_control.launcher.graph import Graph
 from pam_control.rig.physics import RigModel
 from pam_control.rig.presets import load_preset
 from pam_control.sim.closed_loop import simulate
@@ -36,7 +37,7 @@ T_SETTLE = 2.0  # the sine starts at rest on the reference: 2 s covers the start
 @pytest.fixture
 def graph_env(ros_context: Any) -> Iterator[Any]:
     """Build graphs on one context and executor; every graph is closed at teardown."""
-    from pam_control.nodes.common import make_executor
+    from pam_control.nodes.runtime import make_executor
 
     executor = make_executor("events", ros_context)
     graphs: list[Graph] = []

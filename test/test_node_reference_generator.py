@@ -29,7 +29,7 @@ class Harness:
         from std_srvs.srv import Trigger
         from trajectory_msgs.msg import JointTrajectory
 
-        from pam_control.nodes.common import QOS_LATCHED, QOS_STREAM
+        from pam_control.nodes.qos import QOS_LATCHED, QOS_STREAM
         from pam_control.nodes.reference_generator import ReferenceGenerator
 
         self.node = ReferenceGenerator(
@@ -97,7 +97,7 @@ class SimJoint:
         from sensor_msgs.msg import JointState
 
         from pam_control.core.reference_window import WindowStore
-        from pam_control.nodes.common import QOS_CONTROL, steady_clock
+        from pam_control.nodes.qos import QOS_CONTROL, steady_clock
 
         self.node = node
         self.y = start
@@ -111,7 +111,7 @@ class SimJoint:
 
     def on_window(self, msg) -> None:
         from pam_control.core.reference_window import ReferenceWindow
-        from pam_control.nodes.common import stamp_to_ns
+        from pam_control.nodes.qos import stamp_to_ns
 
         t0 = stamp_to_ns(msg.header.stamp)
         off = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
@@ -152,7 +152,7 @@ def make_trajectory_msg(points, stamp_ns: int = 0, joint: str = JOINT, velocitie
 
 
 def window_arrays(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    from pam_control.nodes.common import stamp_to_ns
+    from pam_control.nodes.qos import stamp_to_ns
 
     t0 = stamp_to_ns(msg.header.stamp)
     tfs = np.array([p.time_from_start.sec * 10**9 + p.time_from_start.nanosec
@@ -329,7 +329,7 @@ def wait_for_joint_state(h: Harness) -> None:
 
 
 def stamp_ns(msg) -> int:
-    from pam_control.nodes.common import stamp_to_ns
+    from pam_control.nodes.qos import stamp_to_ns
 
     return stamp_to_ns(msg.header.stamp)
 

@@ -31,6 +31,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from pam_control.core.params import ParamSpec
 from pam_control.core.reference_params import (
     KINDS,
     build_trajectory,
@@ -58,20 +59,10 @@ from pam_control.core.trajectory_input import (
     plan_from_current,
 )
 from pam_control.core.units import DEG_PER_RAD, RAD_PER_DEG
-from pam_control.nodes.common import (
-    ERROR,
-    OK,
-    QOS_CONTROL,
-    QOS_LATCHED,
-    QOS_STREAM,
-    WARN,
-    Diagnostics,
-    ParameterTable,
-    ParamSpec,
-    run_node,
-    stamp_to_ns,
-    steady_clock,
-)
+from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
+from pam_control.nodes.params import ParameterTable
+from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, stamp_to_ns, steady_clock
+from pam_control.nodes.runtime import run_node
 
 NODE_NAME = "reference_generator"
 NS_PER_S = 1_000_000_000

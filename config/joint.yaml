@@ -4,3 +4,7 @@
   ros__parameters:
     joint_name: pam_joint        # joint_states name, reference/trajectory joint (read-only)
     joint_limit: 1.0             # range of motion |theta| <= joint_limit [rad] (read-only)
+    joint:                       # range of motion and speed of every reference (read-only;
+      min_position: -0.8         # reference_generator) [rad], inside +-joint_limit
+      max_position: 0.8          # [rad]
+      max_velocity: 5.0          # [rad/s]

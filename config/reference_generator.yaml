@@ -18,10 +18,6 @@
     point_spacing: 0.025         # window point spacing [s], read-only (Hermite interpolation)
     sample_period: 0.005         # the loop's sample time [s], read-only
     autostart: true              # read-only
-    joint:                       # range of motion and speed of every reference, read-only
-      min_position: -0.8         # [rad] (inside the controller's joint_limit)
-      max_position: 0.8          # [rad]
-      max_velocity: 5.0          # [rad/s]
     reference:
       max_step: 0.0873           # largest change per sample_period [rad] (5 deg), read-only
       max_stamp_age: 1.0         # external trajectories stamped earlier are refused [s]; 0 = off

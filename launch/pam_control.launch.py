@@ -5,7 +5,8 @@ r"""Launch one PAM joint's graph: drivers, controller, reference generator (and 
         can_interface:=socketcan can_channel:=can0                       # a real rig
 
 Every node runs in a process of its own (``ros2 run`` style) under ``namespace`` with its
-``config/<node>.yaml``; the CAN-side nodes share ``can_interface``/``can_channel``. With the fake
+``config/<node>.yaml`` and then the joint description ``config/joint.yaml``; the CAN-side
+nodes share ``can_interface``/``can_channel``. With the fake
 rig the bus is ``pam_unix`` (pam_control.canbus.unixbus: machine-local, cross-process) and the
 drivers start ``driver_delay`` s after it, so that their modules answer when they configure.
 The reference generator waits (``autostart: false``) for ``~/start`` or a planner's
@@ -31,6 +32,7 @@ PACKAGE = "pam_control"
 def generate_launch_description() -> LaunchDescription:
     """Build the graph of msg_docs/README.md (one joint)."""
     config = os.path.join(get_package_share_directory(PACKAGE), "config")
+    joint = os.path.join(config, "joint.yaml")  # the joint description, after each node's file
     namespace = LaunchConfiguration("namespace")
     use_fake = LaunchConfiguration("use_fake_hardware")
     can_params = {"can.interface": LaunchConfiguration("can_interface"),
@@ -40,10 +42,10 @@ def generate_launch_description() -> LaunchDescription:
         return [
             Node(package=PACKAGE, executable="angle_sensor", name="angle_sensor",
                  namespace=namespace, output="screen",
-                 parameters=[os.path.join(config, "angle_sensor.yaml"), can_params]),
+                 parameters=[os.path.join(config, "angle_sensor.yaml"), joint, can_params]),
             Node(package=PACKAGE, executable="valve_driver", name="valve_driver",
                  namespace=namespace, output="screen",
-                 parameters=[os.path.join(config, "valve_driver.yaml"), can_params]),
+                 parameters=[os.path.join(config, "valve_driver.yaml"), joint, can_params]),
         ]
 
     return LaunchDescription([
@@ -63,17 +65,17 @@ def generate_launch_description() -> LaunchDescription:
                               description="controller mode (afsmc, smc, pid, ...)"),
         Node(package=PACKAGE, executable="fake_hardware", name="fake_hardware",
              namespace=namespace, output="screen", condition=IfCondition(use_fake),
-             parameters=[os.path.join(config, "fake_hardware.yaml"), can_params]),
+             parameters=[os.path.join(config, "fake_hardware.yaml"), joint, can_params]),
         TimerAction(period=LaunchConfiguration("driver_delay"), actions=drivers(),
                     condition=IfCondition(use_fake)),
         GroupAction(drivers(), condition=UnlessCondition(use_fake)),
         Node(package=PACKAGE, executable="afsmc_controller", name="afsmc_controller",
              namespace=namespace, output="screen",
-             parameters=[os.path.join(config, "afsmc_controller.yaml"),
+             parameters=[os.path.join(config, "afsmc_controller.yaml"), joint,
                          {"mode": LaunchConfiguration("mode")}]),
         Node(package=PACKAGE, executable="reference_generator", name="reference_generator",
              namespace=namespace, output="screen",
-             parameters=[os.path.join(config, "reference_generator.yaml"),
+             parameters=[os.path.join(config, "reference_generator.yaml"), joint,
                          {"autostart": False}],
              remappings=[("trajectory", LaunchConfiguration("trajectory_topic"))]),
     ])

@@ -70,9 +70,18 @@ def test_every_node_names_what_exists(call: ast.Call) -> None:
     declared = {spec.name for spec in module.PARAMS}
     params = _kw(call, "parameters")
     assert isinstance(params, ast.List) and params.elts
+    tree = ast.parse(LAUNCH.read_text())
     files = [c for c in ast.walk(params) if isinstance(c, ast.Constant)
              and isinstance(c.value, str) and c.value.endswith(".yaml")]
     assert [f.value for f in files] == [f"{exe}.yaml"]
+    # then the joint description (a name bound to config/joint.yaml), before any override
+    names = [e.id for e in params.elts if isinstance(e, ast.Name)]
+    assert names[:1] == ["joint"] and params.elts[1].id == "joint"
+    (bound,) = [n for n in ast.walk(tree) if isinstance(n, ast.Assign)
+                and getattr(n.targets[0], "id", "") == "joint"]
+    files += [c for c in ast.walk(bound) if isinstance(c, ast.Constant)
+              and str(c.value).endswith(".yaml")]
+    assert files[-1].value == "joint.yaml"
     for f in files:
         assert (REPO / "config" / f.value).is_file(), f"config/{f.value} missing"
     launch_text = LAUNCH.read_text()
@@ -80,7 +89,7 @@ def test_every_node_names_what_exists(call: ast.Call) -> None:
         if isinstance(elt, ast.Dict):
             for key in elt.keys:
                 assert ast.literal_eval(key) in declared, f"{exe} declares no {key.value}"
-        elif isinstance(elt, ast.Name):  # a shared dict defined in the file (can_params)
+        elif isinstance(elt, ast.Name) and elt.id != "joint":  # a shared dict (can_params)
             assign = next(n for n in ast.walk(ast.parse(launch_text))
                           if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "")
                           == elt.id)

@@ -152,3 +152,12 @@ def test_reference_parameters_are_checked_without_ros() -> None:
     assert "position_min" in check_parameters({**values, "joint.min_position": 1.0})
     step = {**values, "trajectory": "step", "amplitude": 0.3, "step_time": 100.0}
     assert "max_step" in check_parameters(step)  # a step long after the first minute too
+
+
+def test_the_reference_range_must_lie_inside_the_joint_limit() -> None:
+    from pam_control.core.reference_params import check_parameters
+    from pam_control.nodes.reference_generator import PARAMS
+
+    values = {spec.name: spec.default for spec in PARAMS}
+    assert "joint_limit" in check_parameters({**values, "joint.max_position": 1.0})
+    assert "joint_limit" in check_parameters({**values, "joint_limit": 0.5})

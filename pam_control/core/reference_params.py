@@ -9,6 +9,7 @@ parameter trajectory checked against the bounds over :func:`precheck_span`.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pam_control.core.trajectories import MIXED_SINE_A1_DEG, make_trajectory
@@ -108,6 +109,11 @@ def check_parameters(values: dict[str, Any]) -> str | None:
         traj = build_trajectory(values)
     except ValueError as exc:
         return str(exc)
+    limit = values.get("joint_limit", math.inf)
+    if max(-values["joint.min_position"], values["joint.max_position"]) >= limit:
+        return (f"the reference range [{values['joint.min_position']}, "
+                f"{values['joint.max_position']}] rad must lie inside joint_limit {limit} rad "
+                "(the controller's protective stop)")
     if limits.max_step < limits.max_velocity * limits.sample_period:
         return (f"reference.max_step {values['reference.max_step']} rad is below "
                 f"joint.max_velocity x sample_period: it would refuse smooth references")

@@ -109,12 +109,16 @@ PARAMS: tuple[ParamSpec, ...] = (
               "trajectories", read_only=True),
     ParamSpec("autostart", True, "Start the trajectory at t = 0 when the node starts "
               "(else wait for ~/start or an external trajectory)", read_only=True),
+    ParamSpec("joint_limit", 1.0, "The controller's protective-stop angle |theta| "
+              "(config/joint.yaml); the reference's range must lie inside it", units="rad",
+              range=(0.01, 2.0 * math.pi), read_only=True),
     ParamSpec("joint.min_position", -0.8, "Range of motion of the reference: lowest angle "
-              "(keep it inside the controller's joint_limit)", units="rad",
+              "(config/joint.yaml; inside +-joint_limit)", units="rad",
               range=(-2.0 * math.pi, 2.0 * math.pi), read_only=True),
-    ParamSpec("joint.max_position", 0.8, "Range of motion of the reference: highest angle",
+    ParamSpec("joint.max_position", 0.8, "Range of motion of the reference: highest angle "
+              "(config/joint.yaml)",
               units="rad", range=(-2.0 * math.pi, 2.0 * math.pi), read_only=True),
-    ParamSpec("joint.max_velocity", 5.0, "Largest reference speed (the paper's mixed sine "
+    ParamSpec("joint.max_velocity", 5.0, "Largest reference speed (config/joint.yaml; mixed sine "
               "peaks at 1.45 rad/s, the default chirp at 4.4 rad/s)", units="rad/s",
               range=(1e-3, 100.0), read_only=True),
     ParamSpec("reference.max_step", 0.0873, "Largest change of the reference over one "

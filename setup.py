@@ -17,6 +17,10 @@ EXECUTABLES = {
     "identify": "pam_control.nodes.identify:main",
 }
 
+CAN_INTERFACES = {
+    "pam_unix": "pam_control.canbus.unixbus:UnixSocketBus",
+}
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -25,6 +29,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml", "LICENSE", "README.md"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/msg_docs", glob("msg_docs/*.md")),
     ],
     install_requires=["setuptools"],
@@ -36,5 +41,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()],
+        # python-can interface plugins: can.Bus(interface="pam_unix") / can.interface:=pam_unix
+        "can.interface": [f"{name} = {target}" for name, target in CAN_INTERFACES.items()],
     },
 )

@@ -104,7 +104,8 @@ def _wait_for_graph(node: Any, executor: Any, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if (node.count_publishers("pressure_command") >= 1
-                and node.count_subscribers("joint_states") >= 1
+                # the controller and the reference generator (trajectories start at the joint)
+                and node.count_subscribers("joint_states") >= 2
                 and node.count_publishers("reference") >= 1
                 and node.count_subscribers("reference") >= 1):
             return True

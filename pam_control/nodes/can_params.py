@@ -19,10 +19,10 @@ CAN_BUS_KEYS = ("can.interface", "can.channel", "can.bitrate")
 def _check_can_interface(value: str) -> str | None:
     import can
 
-    from pam_control.canbus.bus import INPROC
+    from pam_control.canbus.bus import INPROC, UNIX
 
-    if value != INPROC and value not in can.VALID_INTERFACES:
-        valid = sorted([INPROC, *can.VALID_INTERFACES])
+    if value not in (INPROC, UNIX) and value not in can.VALID_INTERFACES:
+        valid = sorted({INPROC, UNIX, *can.VALID_INTERFACES})
         return f"can.interface must be one of {valid}, got {value!r}"
     return None
 

@@ -5,7 +5,7 @@
 # The identify tool writes model.a, model.b, model.dead_time and model.lag_tau for your rig.
 /**:
   ros__parameters:
-    mode: afsmc                     # afsmc | smc | pid | afsmc_dc | smc_dc | rh_afsmc | rh_smc
+    mode: rh_afsmc                  # afsmc | smc | pid | afsmc_dc | smc_dc | rh_afsmc | rh_smc
     sample_timeout: 0.1             # [s]
     latency_warn: 0.002             # [s]
     stats_window: 2000              # read-only

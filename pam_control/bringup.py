@@ -15,7 +15,14 @@ from typing import Any
 
 import yaml
 
-from pam_control.launcher.config import DEFAULT_OUT, NODE_CLASSES, RunConfig, declared_params
+from pam_control.launcher.config import (
+    DEFAULT_MODE,
+    DEFAULT_OUT,
+    NODE_CLASSES,
+    RunConfig,
+    declared_params,
+)
+from pam_control.core.registry import REGISTRY
 from pam_control.launcher.figures import format_summary
 from pam_control.launcher.graph import install_stop_handlers, run
 from pam_control.nodes.runtime import is_startup_error
@@ -26,7 +33,9 @@ def parse_args(argv: Sequence[str] | None) -> RunConfig:
     p = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
     p.add_argument("--layout", choices=("composed", "processes"), default="composed")
     p.add_argument("--duration", type=float, default=20.0, help="run length [s] (default 20)")
-    p.add_argument("--mode", choices=("afsmc", "smc", "pid"), default="afsmc")
+    p.add_argument("--mode", choices=REGISTRY.names, default=DEFAULT_MODE,
+                   help="controller mode (registry): " + "; ".join(
+                       f"{m.name} = {m.label}" for m in REGISTRY))
     p.add_argument("--trajectory", default="mixed_sine",
                    choices=("sine", "mixed_sine", "step", "ramp", "chirp", "constant"))
     p.add_argument("--frequency", type=float, default=0.5, help="basis frequency [Hz]")

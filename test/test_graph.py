@@ -73,16 +73,18 @@ def _offline_p95(mode: str, latency_s: float, duration: float) -> float:
     traj = make_trajectory("sine", amplitude=20.0, frequency=0.5)
     # the nodes' AFSMC runs Eq. 21 on W(s_k-1) (afsmc.update_weights: previous)
     name = "afsmc_prev" if mode == "afsmc" else mode
-    result = simulate(build_controller(name), RigModel(load_preset("paper"), seed=0), traj,
+    rig = load_preset("paper")
+    result = simulate(build_controller(name, rig, latency_s), RigModel(rig, seed=0), traj,
                       duration, latency=latency_s)
     assert not result.diverged, result.divergence_reason
     return _p95(result.t, result.e)
 
 
-@pytest.mark.parametrize(("layout", "mode"), [("composed", "afsmc"), ("processes", "smc")])
+@pytest.mark.parametrize(("layout", "mode"), [("composed", "afsmc"), ("processes", "smc"),
+                                             ("composed", "rh_afsmc")])
 def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: str,
                                                       mode: str) -> None:
-    """Both layouts track: p95 |e| within 2x (+0.3 deg) of the offline simulation's.
+    """Both layouts and both laws track: p95 |e| within 2x (+0.3 deg) of the offline run's.
 
     The 95th percentile rather than the RMSE: on this shared VM the process stalls now and
     then for several ms, and the transient that follows touches < 2 % of a 4 s window but
@@ -174,9 +176,9 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
 
 def test_two_joints_in_two_namespaces_do_not_hear_each_other(graph_env: Any) -> None:
     """Different references per joint; each angle follows its own, never the other's."""
-    left = graph_env(namespace="/left_knee", mode="smc", trajectory="sine", frequency=0.5,
+    left = graph_env(namespace="/left_knee", mode="rh_smc", trajectory="sine", frequency=0.5,
                      amplitude_deg=10.0)
-    right = graph_env(namespace="/right_knee", mode="smc", trajectory="sine", frequency=0.8,
+    right = graph_env(namespace="/right_knee", mode="rh_smc", trajectory="sine", frequency=0.8,
                       amplitude_deg=25.0)
     left.start()
     right.start()
@@ -203,15 +205,15 @@ def test_experiments_graph_mode_reports_the_timing_cost(tmp_path: Any) -> None:
     out = tmp_path / "results.json"
     done = subprocess.run(
         [sys.executable, "-m", "pam_control.experiments.cli", "--mode", "graph",
-         "--scenarios", "sine-0.5", "--controllers", "smc", "--duration", "7",
+         "--scenarios", "sine-0.5", "--controllers", "rh_smc", "--duration", "7",
          "--json", str(out)], cwd=REPO, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr[-3000:]
     doc = json.loads(out.read_text())
     assert doc["mode"] == "graph"
     (run,) = doc["graph"]
-    assert run["key"] == "paper/sine-0.5/smc" and not run["diverged_graph"]
+    assert run["key"] == "paper/sine-0.5/rh_smc" and not run["diverged_graph"]
     assert run["ratio"] == pytest.approx(run["rmse_graph_deg"] / run["rmse_offline_deg"])
-    # the graph's timing costs something, but the SMC keeps tracking like the simulation
+    # the graph's timing costs something, but the law keeps tracking like the simulation
     assert 0.5 < run["ratio"] < 3.0
     assert run["run"]["rmse_true_deg"] < 2.0 * run["rmse_graph_deg"] + 0.2
 

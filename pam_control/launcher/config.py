@@ -28,6 +28,8 @@ NODE_CLASSES = {
 JOINT_FILE = "joint.yaml"
 """The joint description every node reads (name, range of motion, calibration)."""
 DEFAULT_OUT = "out/bringup"
+DEFAULT_MODE = "rh_afsmc"
+"""The controller mode of a bringup run unless ``--mode`` says otherwise."""
 
 
 def config_file(name: str) -> Path:
@@ -43,7 +45,7 @@ class RunConfig:
 
     layout: str = "composed"
     duration: float = 20.0
-    mode: str = "afsmc"
+    mode: str = DEFAULT_MODE
     trajectory: str = "mixed_sine"
     frequency: float = 0.5
     amplitude_deg: float = 20.0

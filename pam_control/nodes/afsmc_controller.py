@@ -52,7 +52,7 @@ VALVE_TRACKING = ("tracking", "idle")
 
 def node_params(registry: Registry = REGISTRY) -> tuple[ParamSpec, ...]:
     """Return every parameter: the mode, the node's, the supervisor's, the registry's."""
-    mode = ParamSpec("mode", "afsmc", "Active controller mode (registry); switches at runtime "
+    mode = ParamSpec("mode", "rh_afsmc", "Active controller mode (registry); switches at runtime "
                      "without a jump (bumpless hand-over)", choices=registry.names)
     return (mode, *NODE_PARAMS, *SUPERVISOR_PARAMS, *registry.specs())
 

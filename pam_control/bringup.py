@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from pam_control.core.registry import REGISTRY
 from pam_control.launcher.config import (
     DEFAULT_MODE,
     DEFAULT_OUT,
@@ -22,7 +23,6 @@ from pam_control.launcher.config import (
     RunConfig,
     declared_params,
 )
-from pam_control.core.registry import REGISTRY
 from pam_control.launcher.figures import format_summary
 from pam_control.launcher.graph import install_stop_handlers, run
 from pam_control.nodes.runtime import is_startup_error

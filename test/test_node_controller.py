@@ -63,6 +63,8 @@ class Rig:
         from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
 
         self.JointState = JointState
+        # the paper's AFSMC (these tests compare the node with Eq. 16 sample by sample)
+        overrides = [("mode", "afsmc"), *overrides]
         self.node = AfsmcController(
             context=ctx, namespace=NS,
             parameter_overrides=[Parameter(k, value=v) for k, v in overrides])

@@ -262,3 +262,38 @@ def test_signal_to_bringup_puts_the_valves_safe_and_exits(processes: Any, sig: i
     out = bringup.output()
     assert bringup.popen.returncode == 130, out[-2000:]
     assert "the valves were set to their safe state" in out
+
+
+def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) -> None:
+    """SIGSTOP the controller process for 100 ms: the valves hold, the loop re-enters from the
+    applied command, tracking resumes; no protective stop, no fast swing of the joint.
+
+    The rig-matched law: the paper's SMC also resumes without a stop now, but rings after the
+    stall (225 deg/s measured once), the behaviour that law has by design (control_law.md).
+    """
+    mode = "rh_afsmc"
+    stall_s = 0.1
+    graph = graph_env(layout="processes", mode=mode, trajectory="sine", frequency=0.5,
+                      amplitude_deg=20.0, namespace="/pam_stall")
+    graph.start()
+    graph.spin_for(3.0)
+    child = graph.children["afsmc_controller"]
+    t_stop = time.time()
+    child.send_signal(signal.SIGSTOP)
+    try:
+        graph.spin_for(stall_s)
+    finally:
+        child.send_signal(signal.SIGCONT)
+    graph.spin_for(3.0)
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
+    truth = np.asarray(graph.recorder.true_theta, dtype=float)
+    after = truth[truth[:, 0] > t_stop]
+    speed = np.abs(np.diff(after[:, 1]) / np.diff(after[:, 0])) * DEG_PER_RAD
+    # the 20 deg, 0.5 Hz sine itself moves at up to 63 deg/s
+    assert speed.max() < 150.0, f"joint swung at {speed.max():.0f} deg/s after the stall"
+    late = rows[rows[:, 0] > t_stop + stall_s + 1.5]
+    err = np.abs(late[:, 3]) * DEG_PER_RAD
+    assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
+    valve = graph.nodes["valve_driver"]
+    assert valve._guard.state == "tracking"

@@ -26,7 +26,7 @@ from typing import Any
 
 from pam_control.launcher.config import NODE_CLASSES, RunConfig
 from pam_control.launcher.figures import write_outputs
-from pam_control.launcher.recorder import Recorder, summarize
+from pam_control.launcher.recorder import Recorder, snapshot, summarize
 
 LIFECYCLE_NODES = ("valve_driver", "angle_sensor")
 #: Seconds the graph runs before the reference starts (see Graph.start).
@@ -228,7 +228,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
 
     context = Context()
     rclpy.init(context=context, args=["bringup"])
-    summary: dict[str, Any] = {}
+    snap: dict[str, Any] = {}
     graph: Graph | None = None
     executor: Any = None
     try:
@@ -240,7 +240,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
                   f"{cfg.frequency} Hz, preset {cfg.preset if cfg.fake_rig else 'real CAN'}, "
                   f"{cfg.duration:.0f} s, namespace {cfg.namespace}", flush=True)
         graph.spin_for(cfg.duration)
-        summary = summarize(cfg, graph.recorder, graph.nodes)
+        snap = snapshot(graph.recorder, graph.nodes)
         call_trigger(graph.node, executor, "reference_generator/stop", timeout=1.0)
     finally:
         if graph is not None:
@@ -248,6 +248,7 @@ def run(cfg: RunConfig) -> dict[str, Any]:
         if executor is not None:
             executor.shutdown()
         rclpy.try_shutdown(context=context)
+    summary = summarize(cfg, snap) if snap else {}
     if summary and cfg.out:
         write_outputs(cfg.out, summary, plot=cfg.plot)
     return summary

@@ -72,9 +72,24 @@ class Recorder:
         return np.asarray(self.rows, dtype=float).reshape(-1, len(STATE_FIELDS))
 
 
-def summarize(cfg: Any, recorder: Recorder, nodes: dict[str, Any]) -> dict[str, Any]:
-    """Compute the run's metrics (after settling) from the recorded state stream."""
-    rows = recorder.array()
+def snapshot(recorder: Recorder, nodes: dict[str, Any]) -> dict[str, Any]:
+    """Copy what the summary needs, cheaply, while the graph still runs.
+
+    The summary itself (:func:`summarize`) takes tens of milliseconds for a long run: computed
+    while the loop runs it would stall the executor past the valve driver's command timeout.
+    """
+    controller = nodes.get("afsmc_controller")
+    valve = nodes.get("valve_driver")
+    return {
+        "rows": recorder.array(),
+        "missed": controller.counters["missed_samples"] if controller is not None else None,
+        "valve_latency_ns": valve.latency_samples_ns() if valve is not None else [],
+    }
+
+
+def summarize(cfg: Any, snap: dict[str, Any]) -> dict[str, Any]:
+    """Compute the run's metrics (after settling) from a :func:`snapshot`."""
+    rows = snap["rows"]
     if rows.shape[0] < 2:
         raise RuntimeError("the controller published no state: nothing to summarise")
     col = columns(rows)
@@ -84,11 +99,9 @@ def summarize(cfg: Any, recorder: Recorder, nodes: dict[str, Any]) -> dict[str, 
     t_stop = float(t[stopped[0]]) if stopped.size else None
     track = metrics.tracking_summary(t, col["e"] * DEG_PER_RAD, u_kpa, 0.005,
                                      frequency=cfg.frequency, t_end=t_stop)
-    controller = nodes.get("afsmc_controller")
-    missed = (controller.counters["missed_samples"] if controller is not None
-              else metrics.missed_samples(col["t_sample"], 0.005))
-    valve = nodes.get("valve_driver")
-    latencies = np.asarray(valve.latency_samples_ns(), dtype=float) * 1e-6 if valve else []
+    missed = snap["missed"] if snap["missed"] is not None else metrics.missed_samples(
+        col["t_sample"], 0.005)
+    latencies = np.asarray(snap["valve_latency_ns"], dtype=float) * 1e-6
     du = np.abs(np.diff(u_kpa[t >= track["t_settle"]]))
     return {
         "layout": cfg.layout, "mode": cfg.mode, "trajectory": cfg.trajectory,

@@ -265,10 +265,10 @@ def test_signal_to_bringup_puts_the_valves_safe_and_exits(processes: Any, sig: i
 
 
 def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) -> None:
-    """SIGSTOP the controller process for 100 ms: the valves hold, the loop re-enters from the
-    applied command, tracking resumes; no protective stop, no fast swing of the joint.
+    """A 100 ms SIGSTOP of the controller ends in resumed tracking, not in a stop.
 
-    The rig-matched law: the paper's SMC also resumes without a stop now, but rings after the
+    The valves hold, the loop re-enters from the applied command, tracking resumes; no
+    protective stop, no fast swing of the joint. The rig-matched law: the paper's SMC also resumes without a stop now, but rings after the
     stall (225 deg/s measured once), the behaviour that law has by design (control_law.md).
     """
     mode = "rh_afsmc"

@@ -268,8 +268,9 @@ def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) ->
     """A 100 ms SIGSTOP of the controller ends in resumed tracking, not in a stop.
 
     The valves hold, the loop re-enters from the applied command, tracking resumes; no
-    protective stop, no fast swing of the joint. The rig-matched law: the paper's SMC also resumes without a stop now, but rings after the
-    stall (225 deg/s measured once), the behaviour that law has by design (control_law.md).
+    protective stop, no fast swing of the joint. The rig-matched law: the paper's SMC also
+    resumes without a stop now, but rings after the stall (225 deg/s measured once), the
+    behaviour that law has by design (control_law.md).
     """
     mode = "rh_afsmc"
     stall_s = 0.1

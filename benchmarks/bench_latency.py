@@ -36,7 +36,8 @@ from pam_control.core import metrics  # noqa: E402
 PERIOD = 0.005
 
 
-def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[float]):
+def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[float],
+                 namespace: str = "/bare"):
     from rclpy.node import Node
     from sensor_msgs.msg import FluidPressure, JointState
 
@@ -44,7 +45,7 @@ def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[fl
 
     nodes = []
     if "sensor" in roles:
-        sensor = Node("bare_sensor", namespace="/bare", context=context)
+        sensor = Node("bare_sensor", namespace=namespace, context=context)
         pub = sensor.create_publisher(JointState, "joint_states", QOS_CONTROL)
         msg = JointState(name=["j"], position=[0.0], velocity=[0.0])
 
@@ -55,7 +56,7 @@ def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[fl
         sensor.create_timer(PERIOD, tick, clock=steady_clock())
         nodes.append(sensor)
     if "controller" in roles:
-        ctrl = Node("bare_controller", namespace="/bare", context=context)
+        ctrl = Node("bare_controller", namespace=namespace, context=context)
         cpub = ctrl.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
         out = FluidPressure()
 
@@ -67,7 +68,7 @@ def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[fl
         ctrl.create_subscription(JointState, "joint_states", on_sample, QOS_CONTROL)
         nodes.append(ctrl)
     if "valve" in roles:
-        valve = Node("bare_valve", namespace="/bare", context=context)
+        valve = Node("bare_valve", namespace=namespace, context=context)
 
         def on_cmd(m: FluidPressure) -> None:
             now = valve.get_clock().now().nanoseconds

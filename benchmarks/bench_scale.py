@@ -142,6 +142,7 @@ class PamJoint:
                              set_params={"valve_driver": {"latency_window": window}})
         self.graph = Graph(self.cfg, context, executor)
         self.nodes = dict(self.graph.nodes)
+        self.at_end: dict[str, int] | None = None
 
     @property
     def valve(self) -> Any:
@@ -204,10 +205,14 @@ class PamJoint:
         """Stop the reference (hold) before the teardown."""
         from pam_control.launcher.graph import call_trigger
 
+        if self.at_end is None:
+            self.at_end = self._stop_count()
         call_trigger(self.graph.node, self.executor, "reference_generator/stop", timeout=1.0)
 
     def close(self) -> dict[str, Any]:
         """Tear the joint down; return the safety events counted while stopping."""
+        if self.at_end is None:
+            self.at_end = self._stop_count()
         self.graph.close()
         after = self._stop_count()
         return {k: after[k] - self.at_end[k] for k in after if after[k] != self.at_end[k]}

@@ -257,6 +257,7 @@ def worker(kind: str, indices: list[int], duration: float, executor_kind: str,
             joints.append(cls(i, context, executor, duration, executor_kind))
         for j in joints:
             j.start(spin_once)
+        print("STARTED", flush=True)
         end = time.monotonic() + settle
         while time.monotonic() < end:
             spin_once(executor)
@@ -368,21 +369,29 @@ def run_case(kind: str, layout: str, n: int, a: argparse.Namespace, tmp: Path) -
     row: dict[str, Any] = {"kind": kind, "layout": layout, "joints": n}
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "PAM_PARENT_PID": str(os.getpid())}
     settle = metrics.settle_time(0.5) if kind == "pam" else 1.0
-    for g in groups:
-        stem = f"{kind}_{layout}_{n}_{g[0]}"
-        res, err = tmp / f"{stem}.json", tmp / f"{stem}.stderr"
-        files.append((res, err))
-        with open(err, "w") as ferr:
-            procs.append(subprocess.Popen(
-                [sys.executable, __file__, "--worker", kind, "--indices",
-                 ",".join(map(str, g)), "--duration", str(a.duration), "--executor", a.executor,
-                 "--result", str(res), "--settle", str(settle)],
-                stdout=subprocess.PIPE, stderr=ferr, text=True, start_new_session=True,
-                env=env))
     proc_cpu: dict[int, list[float]] = {}
+    error = None
+    start_timeout = a.start_timeout + 20.0 * max(len(g) for g in groups)
     try:
-        error = _read_lines(procs, "READY", a.start_timeout + 20.0 * max(len(g) for g in groups)
-                            + 5.0 * len(groups))
+        for g in groups:
+            stem = f"{kind}_{layout}_{n}_{g[0]}"
+            res, err = tmp / f"{stem}.json", tmp / f"{stem}.stderr"
+            files.append((res, err))
+            with open(err, "w") as ferr:
+                procs.append(subprocess.Popen(
+                    [sys.executable, __file__, "--worker", kind, "--indices",
+                     ",".join(map(str, g)), "--duration", str(a.duration), "--executor",
+                     a.executor, "--result", str(res), "--settle", str(settle)],
+                    stdout=subprocess.PIPE, stderr=ferr, text=True, start_new_session=True,
+                    env=env))
+            if a.stagger:  # the next process starts once this one runs (no start-up storm)
+                error = _read_lines(procs[-1:], "STARTED", start_timeout)
+                if error is not None:
+                    break
+        if error is None and not a.stagger:
+            error = _read_lines(procs, "STARTED", start_timeout + 5.0 * len(groups))
+        if error is None:
+            error = _read_lines(procs, "READY", settle + 30.0)
         if error is None:
             load0, m0 = os.getloadavg(), ss.machine_stat()
             for p in procs:
@@ -475,6 +484,8 @@ def main() -> int:
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument("--start-timeout", type=float, default=60.0,
                    help="seconds a worker may take to build and start (plus 20 s per joint)")
+    p.add_argument("--no-stagger", dest="stagger", action="store_false",
+                   help="start all processes at once (default: each once the previous runs)")
     p.add_argument("--json", default=DEFAULT_JSON, help="result file")
     p.add_argument("--worker", choices=KINDS, default=None, help=argparse.SUPPRESS)
     p.add_argument("--indices", default="0", help=argparse.SUPPRESS)

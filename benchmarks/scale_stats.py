@@ -164,6 +164,7 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("missed", "missed", "{:6d}"),
     ("cpu_per_joint_pct", "CPU/joint %", "{:11.1f}"),
     ("protective_stops", "stops", "{:5d}"),
+    ("stopped_at_start", "pre", "{:3d}"),
     ("rmse_mean", "RMSE deg", "{:8.3f}"),
     ("machine_busy_pct", "machine %", "{:9.0f}"),
 )

@@ -90,7 +90,7 @@ def test_table_prints_dashes_for_nan_and_the_failure_reason() -> None:
     assert len(lines) == 3
     assert lines[0].split()[:3] == ["graph", "layout", "N"]
     assert "12.5" in lines[1] and "0.900" in lines[1]
-    assert lines[1].split()[10] == "-"  # RMSE NaN
+    assert lines[1].split()[10:12] == ["-", "-"]  # no pre-stop count, RMSE NaN
     assert "FAILED: boom" in lines[2] and "8" in lines[2]
 
 

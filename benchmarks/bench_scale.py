@@ -278,10 +278,10 @@ def worker(kind: str, indices: list[int], duration: float, executor_kind: str,
         for j in joints:
             j.end()
         print("DONE", flush=True)
-        print(f"{PHASE_MARK} after", file=sys.stderr, flush=True)
+        # nothing slow between the window and the teardown: the loop is live and a stall of
+        # > 20 ms trips the valve watchdog; the results are computed after the teardown
         result.update(wall_s=t1 - t0, cpu_s=cpu1 - cpu0,
-                      threads_cpu_s=_thread_groups(threads0, threads1),
-                      joints=[j.collect() for j in joints])
+                      threads_cpu_s=_thread_groups(threads0, threads1))
     except KeyboardInterrupt:
         result["error"] = "interrupted"
     except Exception as exc:  # noqa: BLE001 - reported to the parent, not a traceback here
@@ -302,6 +302,8 @@ def worker(kind: str, indices: list[int], duration: float, executor_kind: str,
                 stop_events[j.name] = events
         executor.shutdown()
         rclpy.try_shutdown(context=context)
+    if "wall_s" in result:
+        result["joints"] = [j.collect() for j in joints]
     result["stop_events"] = stop_events
     Path(result_path).write_text(json.dumps(result))
     return 0 if "error" not in result else 1
@@ -353,7 +355,7 @@ def _stop(procs: list[subprocess.Popen], grace: float) -> None:
 
 
 def _notable(path: Path, limit: int = 8) -> dict[str, list[str]]:
-    """Notable stderr lines of a worker by phase (start, window, after, stopping)."""
+    """Notable stderr lines of a worker by phase (start, window, stopping)."""
     try:
         text = path.read_text(errors="replace")
     except OSError:

@@ -18,7 +18,9 @@ ratio of profiled to unprofiled executor-thread CPU is printed so the numbers ca
 
 Usage (a domain of your own; run.sh sets the LOCALHOST discovery range):
 ``ROS_DOMAIN_ID=71 ./run.sh python benchmarks/profile_graph.py [--duration 20]
-[--plain 10] [--kind pam,bare] [--top 25] [--json out/profile_graph.json]``.
+[--plain 10] [--kind pam,bare] [--micro] [--top 25] [--json out/profile_graph.json]``
+(``--micro`` also times single operations unprofiled: publish with and without a subscriber,
+``Clock.now``, the EventsExecutor's per-timer ``inspect.signature``).
 """
 
 from __future__ import annotations
@@ -261,6 +263,83 @@ def profile_kind(kind: str, a: argparse.Namespace, out_dir: Path) -> dict[str, A
     return result
 
 
+def micro_costs(repeat: int = 4000) -> dict[str, float]:
+    """Unprofiled cost [µs per call] of single rclpy operations the graph does every tick.
+
+    Publications have no subscriber (like the valve driver's set-point echo in a run) and one
+    subscriber in this process on the same executor (taken and deserialised per message).
+    """
+    import inspect
+
+    import rclpy
+    from rclpy.context import Context
+    from sensor_msgs.msg import FluidPressure, JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
+    from pam_control.nodes.runtime import make_executor
+
+    context = Context()
+    rclpy.init(context=context, args=["profile_micro"])
+    node = rclpy.create_node("micro", namespace="/micro", context=context)
+    executor = make_executor("events", context)
+    executor.add_node(node)
+    out: dict[str, float] = {}
+
+    def per_call(fn: Any) -> float:
+        fn()
+        t0 = time.thread_time()
+        for _ in range(repeat):
+            fn()
+        return (time.thread_time() - t0) * 1e6 / repeat
+
+    try:
+        msgs = {
+            "JointState 1 joint (joint_states)": JointState(name=["j"], position=[0.0],
+                                                             velocity=[0.0]),
+            "JointState 2 names + effort (valve set-point echo)": JointState(
+                name=["muscle_1", "muscle_2"], effort=[1.0, 2.0]),
+            "FluidPressure (pressure_command)": FluidPressure(fluid_pressure=1.0),
+            "Float64MultiArray 16 doubles (~/state)": Float64MultiArray(data=[0.0] * 16),
+        }
+        for label, msg in msgs.items():
+            pub = node.create_publisher(type(msg), f"t{len(out)}", QOS_STREAM)
+            out[f"publish, no subscriber: {label}"] = per_call(lambda p=pub, m=msg: p.publish(m))
+            got: list[Any] = []
+            node.create_subscription(type(msg), f"t{len(out) - 1}", got.append, QOS_CONTROL)
+            deadline = time.monotonic() + 5.0
+            while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+
+            def pub_take(p=pub, m=msg) -> None:
+                p.publish(m)
+                executor.spin_once(timeout_sec=0.01)
+
+            out[f"publish + take + callback: {label}"] = per_call(pub_take)
+        clock = node.get_clock()
+        out["Clock.now()"] = per_call(clock.now)
+
+        class Cb:
+            def tick(self) -> None:
+                pass
+
+        out["inspect.signature(bound method) (EventsExecutor, every timer call)"] = per_call(
+            lambda: inspect.signature(Cb().tick))
+
+        def fast() -> None:
+            pass
+
+        fast.__signature__ = inspect.Signature()  # type: ignore[attr-defined]
+        out["inspect.signature(function with __signature__)"] = per_call(
+            lambda: inspect.signature(fast))
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+    return out
+
+
 def format_report(res: dict[str, Any]) -> str:
     """Return the printed report of one kind."""
     pl, pr = res["plain"], res["profiled"]
@@ -300,6 +379,8 @@ def main() -> int:
     p.add_argument("--kind", default="pam,bare")
     p.add_argument("--executor", choices=("events", "single"), default="events")
     p.add_argument("--top", type=int, default=25)
+    p.add_argument("--micro", action="store_true",
+                   help="also time single operations (publish, take, Clock.now, ...)")
     p.add_argument("--ablate", type=float, default=5.0,
                    help="seconds per ablation step after the profile (0: none)")
     p.add_argument("--json", default="out/profile_graph.json")
@@ -315,8 +396,13 @@ def main() -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     print(f"profile_graph: ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, executor "
           f"{a.executor}, load average {os.getloadavg()[0]:.2f}", flush=True)
-    results = []
-    for kind in a.kind.split(","):
+    results: list[dict[str, Any]] = []
+    if a.micro:
+        micro = micro_costs()
+        print("== single operations, unprofiled [us per call, executor thread CPU]")
+        print("\n".join(f"   {v:7.1f}  {k}" for k, v in micro.items()), flush=True)
+        results.append({"kind": "micro", "us_per_call": micro})
+    for kind in [k for k in a.kind.split(",") if k]:
         results.append(profile_kind(kind, a, out.parent))
         print(format_report(results[-1]), flush=True)
     print(f"load average {os.getloadavg()[0]:.2f}")

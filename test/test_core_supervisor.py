@@ -241,3 +241,43 @@ def test_inconsistent_gaps_are_refused_with_a_reason() -> None:
         SupervisorConfig(max_sample_gap=0.004)
     with pytest.raises(ValueError, match="restart_gap"):
         SupervisorConfig(restart_gap=0.006)
+
+
+def test_reset_after_a_stop_hands_over_from_the_ramp_not_an_old_applied_value() -> None:
+    """An applied value reported during an earlier valve hold is forgotten once it tracks."""
+    loop = make_loop(max_joint_speed=1e3, max_joint_accel=1e9, reentry_blend=0.0)
+    plant = Plant()
+    run(loop, plant, 0, 100)
+    loop.valve_feedback(3.0, tracking=False)  # a hold long ago...
+    run(loop, plant, 100, 200)
+    loop.valve_feedback(math.nan, tracking=True)  # ...then the driver tracked again
+    assert loop.step(200 * T, 70.0).kind == STOP
+    ramp = [loop.step((201 + k) * T, 10.0).u for k in range(3)]
+    assert loop.reset_stop() is None
+    tick = loop.step(204 * T, 10.0)
+    assert abs(tick.u - ramp[-1]) < 5.0  # continues from where the ramp got to
+
+
+def test_a_sensor_fault_latches_with_one_ramp_step() -> None:
+    loop = make_loop(stop_rate=50e3)
+    plant = Plant()
+    run(loop, plant, 0, 200)
+    u_last = loop.last_command
+    for k in range(200, 206):
+        tick = loop.step(k * T, plant.y[0] + (15.0 if k % 2 == 0 else 0.0))
+        if tick.kind == STOP:
+            break
+        if tick.kind == COMMAND:
+            plant.apply(tick.u)
+            u_last = tick.u
+    assert abs(tick.u) == pytest.approx(abs(u_last) - 50.0 * 0.005)
+    assert loop.counters["protective_stop_samples"] == 1
+
+
+def test_a_model_without_dc_gain_is_refused_for_the_stop_ramp() -> None:
+    from pam_control.core.registry import default_values
+    from pam_control.core.supervisor import SUPERVISOR_PARAMS, supervisor_config
+
+    values = {**default_values(), **{s.name: s.default for s in SUPERVISOR_PARAMS}}
+    with pytest.raises(ValueError, match="DC gain"):
+        supervisor_config({**values, "model.b": [0.01, -0.01]})

@@ -13,8 +13,10 @@ beside its controller:
   the law takes the loop over again from the measured angle and the command the valves
   applied (``handover``: bumpless), and the reference is blended from the measured angle into
   the commanded one over ``reentry_blend`` (smoothstep), so a stall ends in resumed tracking;
-* **plausibility** — a sample that implies a joint speed above ``max_joint_speed`` is a spike:
-  it is not used (the last command is held for it); ``implausible_limit`` of them in a row, or
+* **plausibility** — a sample off the extrapolation of the last two by more than the largest
+  possible acceleration allows (``max_joint_accel``), or implying a speed above
+  ``max_joint_speed``, is a spike: it is not used (the last command is held for it);
+  ``implausible_limit`` of them within 100 ms, or
   a reading that does not change by one bit for ``stuck_time`` while the command moves by
   more than ``stuck_command_change``, is a sensor fault;
 * **protective stops** (latched until :meth:`ControlLoop.reset_stop`) — the joint beyond
@@ -308,12 +310,16 @@ class ControlLoop:
         """Take what the valve driver applied [kPa]; ``tracking`` False while it holds or ramps.
 
         While the driver is not tracking, the loop record's newest command is replaced by the
-        applied one and the next sample re-enters bumplessly from it.
+        applied one and the next sample re-enters bumplessly from it. Once the driver tracks
+        again the applied value is forgotten (a later re-entry starts from the last command).
         """
+        if tracking:
+            self._u_applied = None
+            return
         if not math.isfinite(u_applied):
             return
         self._u_applied = u_applied
-        if not tracking and not self._stopped:
+        if not self._stopped:
             self._u_last = u_applied
             note = getattr(self.controller, "note_applied", None)
             if note is not None:
@@ -510,7 +516,7 @@ class ControlLoop:
         if limit and self._spikes >= limit and not self._stopped:
             self._latch(self.tick, prev[1], f"sensor implausible: {reason}; "
                         f"{self._spikes} implausible samples within "
-                        f"{SPIKE_WINDOW_NS * 1e-6:.0f} ms")
+                        f"{SPIKE_WINDOW_NS * 1e-6:.0f} ms", answer=False)
         else:
             self.tick.fault = "implausible"
             self.tick.message = f"sample not used: {reason}"
@@ -528,7 +534,7 @@ class ControlLoop:
                         and self._stuck_u_hi - self._stuck_u_lo > self._stuck_du):
                     self._latch(self.tick, y, f"sensor stuck: angle unchanged at {y:.3f} deg "
                                 f"for {self._stuck_run} samples while the command moved "
-                                f"{self._stuck_u_hi - self._stuck_u_lo:.1f} kPa")
+                                f"{self._stuck_u_hi - self._stuck_u_lo:.1f} kPa", answer=False)
             else:
                 self._stuck_y = y
                 self._stuck_run = 0
@@ -548,6 +554,7 @@ class ControlLoop:
             self.controller.reset()
             return
         u0 = self._u_last if self._u_applied is None else self._u_applied
+        self._u_applied = None
         self.controller.handover([y, y], y_ref - y, [u0, u0])
         if self._blend_ns and abs(y_ref - y) > 1e-9:
             self._blend_from = y
@@ -585,17 +592,21 @@ class ControlLoop:
         self.controller.resync(y_grid, r_grid - y_grid)
         self.counters["resyncs"] += 1
 
-    def _latch(self, tick: Tick, y: float, reason: str) -> Tick:
-        """Latch the protective stop and answer this sample with the stop ramp."""
+    def _latch(self, tick: Tick, y: float, reason: str, answer: bool = True) -> Tick:
+        """Latch the protective stop; ``answer`` this sample with the stop ramp.
+
+        With ``answer`` False the caller answers the sample (once) itself.
+        """
         self._stopped = True
         self.stop_angle = y
         self.stop_reason = reason
         self._sat_run = 0
+        self._u_applied = None
         self.counters["protective_stops"] += 1
         tick.fault = "protective_stop"
         tick.message = (f"protective stop: {reason}; ramping dP to 0 at "
                         f"{self.config.stop_rate * 1e-3:g} kPa/s until ~/reset")
-        return self._stop_tick(tick)
+        return self._stop_tick(tick) if answer else tick
 
     def _stop_tick(self, tick: Tick) -> Tick:
         """Answer with the stop ramp: |u| decreases by ``stop_rate·T`` per sample down to 0."""
@@ -673,7 +684,11 @@ def supervisor_config(values: Mapping[str, Any]) -> SupervisorConfig:
     """
     den = 1.0 + sum(values["model.a"])
     dc_gain = abs(sum(values["model.b"]) / den) if den != 0.0 else math.inf
-    rate_kpa = values["stop_speed"] * DEG_PER_RAD / dc_gain if dc_gain > 0.0 else math.inf
+    if not (math.isfinite(dc_gain) and dc_gain > 0.0):
+        raise ValueError(f"model.a/model.b have no finite, non-zero DC gain (sum(b)/(1+sum(a)) "
+                         f"= {sum(values['model.b'])}/{den}): the controlled stop's ramp rate "
+                         "stop_speed / DC gain cannot be derived")
+    rate_kpa = values["stop_speed"] * DEG_PER_RAD / dc_gain
     return SupervisorConfig.from_values({**values, "stop_rate": rate_kpa * PA_PER_KPA,
                                          "reentry_speed": values["stop_speed"]})
 

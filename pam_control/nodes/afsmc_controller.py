@@ -5,7 +5,8 @@ Event-driven: the ``joint_states`` callback is the loop. For the sample :math:`y
 :math:`y^*_k = y^*(t_k)` and :math:`y^*_{k+1} = y^*(t_k + T)` in the newest ``reference``
 window, supervises the sample (gaps, resynchronisation, re-entry, plausibility, protective
 stops) and steps the active mode of the controller registry (:mod:`pam_control.core.registry`;
-the paper's AFSMC by default, degrees and kPa); the node publishes :math:`\Delta P_k` [Pa] on
+by default the rig-matched receding-horizon AFSMC, ``mode: afsmc`` is the paper's law; degrees
+and kPa); the node publishes :math:`\Delta P_k` [Pa] on
 ``pressure_command`` with the sample's stamp before anything else. State (``~/state``) and
 ``/diagnostics`` (1 Hz) follow. See ``msg_docs/afsmc_controller.md``.
 """
@@ -39,7 +40,7 @@ from pam_control.core.supervisor import (
     supervisor_config,
 )
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
-from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics
+from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.params import ParameterTable
 from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM
 from pam_control.nodes.runtime import run_node
@@ -103,6 +104,7 @@ class AfsmcController(Node):
         self._latency = LatencyRing(p["stats_window"])
         self._cost = LatencyRing(p["stats_window"])
         self._last_rx = math.nan
+        self._throttle = Throttle(1.0)
         self._clock = self.get_clock()
         n_rules = max((len(getattr(c, "D", ())) for c in controllers.values()
                        if getattr(c, "adaptive", False)), default=0)
@@ -204,8 +206,10 @@ class AfsmcController(Node):
             self._state_pub.publish(self._state_msg)
 
     def _report(self, key: str, message: str) -> None:
-        level = ERROR if key in ("protective_stop", "nonfinite") else WARN
-        self.diagnostics.fault(key, message, level=level)
+        """Log and publish a fault at once; a per-sample fault at most once a second."""
+        if key == "protective_stop" or self._throttle(key):
+            level = ERROR if key in ("protective_stop", "nonfinite") else WARN
+            self.diagnostics.fault(key, message, level=level)
 
     # ------------------------------------------------------------------ other I/O
     def _on_valve_state(self, msg: String) -> None:
@@ -213,6 +217,8 @@ class AfsmcController(Node):
         self._valve_state = msg.data
         self._valve_rx = time.monotonic()
         self._valve_tracking = msg.data.split(":", 1)[0] in VALVE_TRACKING
+        if self._valve_tracking:
+            self.loop.valve_feedback(math.nan, tracking=True)
 
     def _on_applied(self, msg: FluidPressure) -> None:
         """Take what the valves applied [Pa]; while not tracking, the loop continues from it."""

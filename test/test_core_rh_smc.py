@@ -279,3 +279,14 @@ def test_robustness_flags_a_too_aggressive_setting() -> None:
                            0.080)
     assert res.verdict == "unsafe"
     assert res.max_radius > 1.0
+
+
+def test_robustness_report_for_the_identify_tool() -> None:
+    """The identify tool's section: both settings of the RH law and the paper's SMC."""
+    from pam_control.core.robustness import robustness_report
+
+    text = robustness_report([-1.9345, 0.9765], [0.0126, 0.0124], 0.0005, 0.0)
+    assert "rh_smc / rh_afsmc, defaults | safe" in text
+    assert "paper's SMC (Eq. 16), for comparison | unsafe" in text
+    slow = robustness_report([-1.9345, 0.9765], [0.0126, 0.0124], 0.040, 0.080)
+    assert "| law | verdict |" in slow

@@ -240,3 +240,53 @@ def robustness_check(make_controller: Callable[[], Any], a: Sequence[float],
     else:
         verdict = "unsafe"
     return RobustnessResult(verdict, float(worst["radius"]), nominal, gm, dm, dict(worst), grid)
+
+
+def robustness_report(a: Sequence[float], b: Sequence[float], dead_time: float,
+                      lag_tau: float, dt: float = 0.005) -> str:
+    """Return a Markdown section: the rig-matched law's robustness on an identified model.
+
+    Checks the receding-horizon SMC (the non-adaptive part of ``rh_afsmc``/``rh_smc``) with
+    its default settings and with :data:`~pam_control.core.rh_smc.ROBUST_SETTINGS` over the
+    grid of :func:`robustness_check` (dead time ± 1 sample, lag × 0.5–1.5, gain 0.6–1.4,
+    unloaded and loaded), and the paper's SMC for comparison; recommends settings.
+    """
+    from pam_control.core.controllers import make_smc
+    from pam_control.core.rh_smc import ROBUST_SETTINGS, make_rh_smc
+
+    cases = (
+        ("rh_smc / rh_afsmc, defaults", {}),
+        ("rh_smc / rh_afsmc, ROBUST_SETTINGS", dict(ROBUST_SETTINGS)),
+    )
+    rows = []
+    results = {}
+    for label, extra in cases:
+        res = robustness_check(
+            lambda extra=extra: make_rh_smc(a=list(a), b=list(b), dead_time=dead_time,
+                                            lag_tau=lag_tau, dt=dt, **extra),
+            a, b, dead_time, lag_tau, dt=dt)
+        results[label] = (res, extra)
+        rows.append(f"| {label} | {res.verdict} | {res.nominal_radius:.3f} | "
+                    f"{res.max_radius:.3f} | {res.gain_margin:.2f} | {res.delay_margin} |")
+    paper = robustness_check(lambda: make_smc(a=list(a), b=list(b), dt=dt), a, b, dead_time,
+                             lag_tau, dt=dt)
+    rows.append(f"| paper's SMC (Eq. 16), for comparison | {paper.verdict} | "
+                f"{paper.nominal_radius:.3f} | {paper.max_radius:.3f} | "
+                f"{paper.gain_margin:.2f} | {paper.delay_margin} |")
+    default_res = results[cases[0][0]][0]
+    if default_res.verdict == "safe":
+        advice = "The defaults are safe over the whole grid: run `mode:=rh_afsmc` as it is."
+    elif results[cases[1][0]][0].verdict != "unsafe":
+        advice = ("The defaults are not stable over the whole grid; set the robust settings "
+                  "(" + ", ".join(f"`rh_afsmc.{k}: {v}`" for k, v in ROBUST_SETTINGS.items())
+                  + ") before the first run.")
+    else:
+        advice = ("Neither setting is stable over the whole uncertainty grid: check the "
+                  "identification (validation fit, dead time) before running on the rig.")
+    return "\n".join([
+        "Linearised closed loop (saturation off, adaptive part off) of the identified plant with"
+        " the identified dead time and lag, over dead time ± 1 sample, lag × 0.5–1.5, gain "
+        "0.6–1.4, unloaded and with the 5 kg load (inertia ratio "
+        f"{LOAD_INERTIA_RATIO:.2f}). Spectral radius < 1 is stable.", "",
+        "| law | verdict | radius (nominal) | radius (worst) | gain margin | delay margin "
+        "[samples] |", "|---|---|---|---|---|---|", *rows, "", advice, ""])

@@ -3,7 +3,10 @@ r"""The valve driver's guard: command checks, the hold/ramp/safe state machine (
 The ROS node ``pam_control.nodes.valve_driver`` is a shell around :class:`ValveGuard`: it feeds
 commands (:meth:`ValveGuard.command`), the watchdog (:meth:`ValveGuard.watchdog`), faults
 (:meth:`ValveGuard.refuse`, :meth:`ValveGuard.stop`) and a periodic :meth:`ValveGuard.tick`,
-and writes whatever pair the guard returns. Times: ``now`` [s] on one monotonic clock;
+and writes whatever pair the guard returns. Beside it, also without ROS: the one-owner rule
+of ``pressure_command`` (:class:`OwnerLock`), the blocking stop at shutdown
+(:func:`run_shutdown`) and the driver's ``/diagnostics`` status (:func:`driver_status`,
+:func:`guard_values`). Times: ``now`` [s] on one monotonic clock;
 stamps [ns] on the ROS clock. States (``msg_docs/valve_driver.md``)::
 
     inactive --activate--> idle (P0/P0 held) --command--> tracking
@@ -13,18 +16,24 @@ stamps [ns] on the ROS clock. States (``msg_docs/valve_driver.md``)::
     ramping, safe (not latched) --command--> resuming (applied ΔP slews to the commands at
                                 resume_rate) --gap within resume_tolerance--> tracking
 
-Eq. 1: :math:`P_1 = P_0 + \Delta P`, :math:`P_2 = P_0 - \Delta P`; a command with
+Eq. 1 (:func:`pam_control.core.joint.muscle_pressures`): :math:`P_1 = P_0 + \Delta P`,
+:math:`P_2 = P_0 - \Delta P`; a command with
 :math:`P_1` or :math:`P_2` outside ``[p_min, p_max]`` is *refused* (not clamped).
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from pam_control.canbus.ramp import MAX_STEP_S, PressureRamp
+from pam_control.core.joint import muscle_pressures
 
-__all__ = ["GuardConfig", "STATES", "ValveGuard", "Verdict"]
+__all__ = ["GuardConfig", "OwnerLock", "STATES", "ValveGuard", "Verdict", "driver_status",
+           "guard_values", "run_shutdown"]
 
 INACTIVE, IDLE, TRACKING, HOLD, RAMPING, SAFE, RESUMING = (
     "inactive", "idle", "tracking", "hold", "ramping", "safe", "resuming")
@@ -177,9 +186,9 @@ class ValveGuard:
             if abs(gap) > step:  # the last step is <= one slew step too
                 self._t_write = now
                 dp = self.applied_dp + math.copysign(step, gap)
-                return Verdict((cfg.p0 + dp, cfg.p0 - dp), "resuming")
+                return Verdict(muscle_pressures(dp, cfg.p0), "resuming")
         self.state, self.stop_reason, self.ramp = TRACKING, None, None
-        return Verdict((cfg.p0 + dp, cfg.p0 - dp))
+        return Verdict(muscle_pressures(dp, cfg.p0))
 
     def refuse(self, key: str, reason: str, now: float) -> Verdict:
         """Refuse a command: latched controlled stop from the applied pair."""
@@ -237,3 +246,110 @@ class ValveGuard:
         """``state`` or ``state: reason`` (the ``valve/state`` message)."""
         reason = self.latched or self.stop_reason
         return f"{self.state}: {reason}" if reason and self.state != TRACKING else self.state
+
+
+STOP_PERIOD = 0.005
+"""Period [s] of the hold/ramp writes (one per loop sample)."""
+
+
+def run_shutdown(guard: ValveGuard, write: Callable[[float, float], Any],
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], Any] = time.sleep, period: float = STOP_PERIOD) -> None:
+    """Blocking controlled stop to the safe state: ``write(p1, p2)`` every ``period`` [s].
+
+    The ramp is :meth:`ValveGuard.shutdown_ramp` (bounded by ``shutdown_max_s``: a longer one
+    is compressed in time); one second past its end the safe pair is written at once (steps
+    are capped, :meth:`PressureRamp.step`, so a stalled machine could otherwise never finish).
+    Ends after the safe pair was written, or when the guard has nothing to write. An
+    exception of ``write`` propagates (the caller leaves the valve module's fallback in
+    charge).
+    """
+    ramp = guard.shutdown_ramp(clock())
+    deadline = ramp.t_end + 1.0
+    while True:
+        pair = guard.tick(clock())
+        if pair is None:
+            return
+        if clock() > deadline:
+            pair = guard.safe_pair
+        write(*pair)
+        guard.written(pair)
+        if guard.state != RAMPING or pair == guard.safe_pair:
+            return
+        sleep(period)
+
+
+class OwnerLock:
+    """The one publisher whose ``pressure_command`` the valves accept.
+
+    ``owner`` (the ``command_owner`` parameter) names the node (``name`` or
+    ``/namespace/name``); empty: the first publisher seen after :meth:`release` owns the
+    valves until the next :meth:`release` (deactivation). Publishers are
+    ``(node_namespace, node_name, endpoint_gid)`` triples as the ROS graph lists them.
+    """
+
+    def __init__(self, owner: str = "") -> None:
+        self.owner = owner
+        self.gid: tuple[int, ...] | None = None
+
+    @property
+    def locked(self) -> bool:
+        """Whether a publisher owns the valves."""
+        return self.gid is not None
+
+    def release(self) -> None:
+        """Forget the owner (on activation: the next publisher takes the valves)."""
+        self.gid = None
+
+    def check(self, publishers: Sequence[tuple[str, str, Sequence[int]]],
+              topic: str) -> str | None:
+        """Return why ``publishers`` of ``topic`` are not the one owner, or None (locking it)."""
+        names = [f"{ns.rstrip('/')}/{name}" for ns, name, _ in publishers]
+        if not publishers:
+            return None
+        if len(publishers) > 1:
+            return (f"{len(publishers)} publishers on {topic} ({', '.join(names)}): the valves "
+                    "accept one owner only")
+        (_, name, gid_seq), full = publishers[0], names[0]
+        gid = tuple(gid_seq)
+        if self.owner:
+            if self.owner not in (name, full):
+                return f"publisher {full} of {topic} is not command_owner '{self.owner}'"
+        elif self.gid is not None and gid != self.gid:
+            return (f"the publisher of {topic} changed (now {full}): owner locked to the "
+                    "first publisher until deactivation")
+        self.gid = gid
+        return None
+
+
+def guard_values(guard: ValveGuard, safe_state: str) -> dict[str, Any]:
+    """Return the guard's part of the driver's ``/diagnostics`` values (pressures in Pa)."""
+    return {
+        "state": guard.state, "latched": guard.latched or "",
+        "stop_reason": guard.stop_reason or "", "safe_state": safe_state,
+        "stop_rate_kpa_s": guard.cfg.stop_rate * 1e-3,
+        "p1_set_pa": guard.applied[0], "p2_set_pa": guard.applied[1],
+        "dp_applied_pa": guard.applied_dp,
+    }
+
+
+def driver_status(guard: ValveGuard, *, active: bool, lifecycle: str, unreachable: bool,
+                  activate_fault: str, new_stale: int) -> tuple[str, str]:
+    """Return the driver's ``/diagnostics`` ``(level name, message)``, most severe first.
+
+    ERROR: the module is ``unreachable`` (a bus error since the last report, or its heartbeat
+    lost while active), activation was refused (``activate_fault``, while inactive), or a
+    latched stop. WARN: an unlatched hold/ramp/safe/resuming state while active, or commands
+    rejected as stale since the last report. Else OK with the ``lifecycle`` state.
+    """
+    if unreachable:
+        return "ERROR", "valve module not reachable (bus error or heartbeat lost)"
+    if activate_fault and not active:
+        return "ERROR", activate_fault
+    if guard.latched:
+        return "ERROR", f"stopped ({guard.state}, latched): {guard.latched}"
+    if active and guard.state in (HOLD, RAMPING, SAFE, RESUMING) and guard.stop_reason:
+        return "WARN", f"{guard.state}: {guard.stop_reason}"
+    if new_stale:
+        return "WARN", "commands rejected"
+    return "OK", lifecycle

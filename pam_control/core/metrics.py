@@ -296,8 +296,12 @@ class LatencyRing:
         self.n += 1
 
     def values(self) -> np.ndarray:
-        """Return the kept samples (a copy; oldest first only before the ring wraps)."""
-        return np.frombuffer(self._buf, dtype=np.int64)[: min(self.n, self.size)].copy()
+        """Return the kept samples, oldest first (a copy)."""
+        buf = np.frombuffer(self._buf, dtype=np.int64)
+        if self.n <= self.size:
+            return buf[: self.n].copy()
+        i = self.n % self.size
+        return np.concatenate((buf[i:], buf[:i]))
 
     def stats(self, scale: float = 1.0) -> dict[str, float]:
         """:func:`latency_stats` of the kept samples times ``scale`` (e.g. 1e-6 for ns -> ms)."""

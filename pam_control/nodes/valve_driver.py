@@ -2,28 +2,23 @@ r"""valve_driver: ``pressure_command`` (ΔP) -> Eq. 1 -> the valve module's set 
 
 .. math:: P_1 = P_0 + \Delta P, \qquad P_2 = P_0 - \Delta P \qquad (1)
 
-written to the valve module's RPDO1. The driver is the rig's last line of defence and trusts
-nobody upstream: it accepts commands from one publisher only, refuses non-finite,
-non-physical (|ΔP| beyond the pressure limits) and future-stamped commands, and brings the
-joint to its safe state (``safe_state``: ``p0`` or ``vent``) by a *controlled stop*: a
-jerk-limited ramp from the applied set pressures whose rate keeps the joint's speed under
-``stop_max_speed`` (derivation: :mod:`pam_control.canbus.ramp`). A watchdog timeout first holds
-the last applied command for ``watchdog_hold`` so that a stalled controller can resume
-bumplessly. What it applied and its state are published on ``valve/applied`` and
-``valve/state``. The checks and the state machine are the pure
-:class:`pam_control.canbus.valve_guard.ValveGuard`; this node is its ROS/CAN shell.
+written to the valve module's RPDO1. The driver is the rig's last line of defence: one
+publisher only, no non-finite, non-physical or future-stamped commands, a watchdog hold and a
+*controlled stop* to ``safe_state`` (a ramp keeping the joint under ``stop_max_speed``:
+:mod:`pam_control.canbus.ramp`). The checks, the state machine, the owner rule and the status
+are pure (:mod:`pam_control.canbus.valve_guard`, parameters in
+:mod:`pam_control.canbus.valve_params`); this node is their ROS/CAN shell.
 Topics, parameters, states, diagnostics: ``msg_docs/valve_driver.md``.
 """
 
 from __future__ import annotations
 
-import math
+import contextlib
 import sys
 import time
 from typing import Any
 
 import can
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import FluidPressure, JointState
@@ -33,27 +28,25 @@ from std_srvs.srv import Trigger
 from pam_control.canbus.bus import CanBusError
 from pam_control.canbus.client import ValveClient, await_module, drain
 from pam_control.canbus.codec import CodecError, Emcy, FrameDecoder, Record
-from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA, SCURVE_MARGIN, stop_rate
 from pam_control.canbus.valve_guard import (
     HOLD,
     IDLE,
     RAMPING,
-    RESUMING,
     SAFE,
+    STOP_PERIOD,
     TRACKING,
-    GuardConfig,
+    OwnerLock,
     ValveGuard,
+    driver_status,
+    guard_values,
+    run_shutdown,
 )
+from pam_control.canbus.valve_params import VALVE_DRIVER_PARAMS, cross_check, guard_config
 from pam_control.canbus.watch import ModuleWatch
+from pam_control.core.metrics import LatencyRing
 from pam_control.core.params import ParamSpec
-from pam_control.core.units import P0_PA
-from pam_control.nodes.can_params import (
-    can_config,
-    can_config_error,
-    can_param_specs,
-    open_can_bus,
-)
-from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics, Throttle
+from pam_control.nodes.can_params import can_config, can_config_error, can_param_specs, open_can_bus
+from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
 from pam_control.nodes.params import ParameterTable
 from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, steady_clock
@@ -62,138 +55,54 @@ from pam_control.nodes.runtime import run_node
 DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command from its one "
                "owner and writes the valve module over CAN; refusals, watchdog hold and "
                "controlled (speed-limited) stops to the safe state.")
-SAFE_STATES = ("p0", "vent")
 POLL_PERIOD = 0.01
 """Period [s] of draining received frames, heartbeat/owner checks and refreshing a held state."""
-STOP_PERIOD = 0.005
-"""Period [s] of the hold/ramp writes (one per loop sample)."""
 MUSCLES = ["muscle_1", "muscle_2"]
+COUNTERS = ("accepted", "rejected_nonfinite", "rejected_stale", "refused", "stops",
+            "watchdog_trips", "bus_errors")
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
-
-PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("autostart", True, "configure + activate at start; false: a lifecycle manager "
-              "(bringup) drives the transitions", read_only=True),
-    ParamSpec("p0", P0_PA, "initial pressure P0 of Eq. 1 (both muscles at dP = 0)",
-              range=(0.0, 1e6), units="Pa"),
-    ParamSpec("p_min", 0.0, "lowest set pressure of each regulator; commands with P0 - |dP| "
-              "below it are refused", range=(0.0, 1e6), units="Pa"),
-    ParamSpec("p_max", 400e3, "highest set pressure of each regulator; commands with "
-              "P0 + |dP| above it are refused", range=(0.0, 1e6), units="Pa"),
-    ParamSpec("max_command_age", 0.010, "drop commands whose stamp is older than this vs. the "
-              "ROS clock (the watchdog handles the silence)", range=(1e-4, 1.0), units="s"),
-    ParamSpec("max_command_lead", 0.002, "refuse (controlled stop) commands stamped further "
-              "than this in the future", range=(0.0, 0.1), units="s"),
-    ParamSpec("command_timeout", 0.020, "watchdog: no accepted command for this long after "
-              "the first one -> hold the applied command", range=(0.002, 1.0), units="s"),
-    ParamSpec("watchdog_hold", 0.100, "after a watchdog timeout hold the last applied command "
-              "this long (a stalled controller resumes bumplessly), then ramp to the safe "
-              "state", range=(0.0, 1.0), units="s"),
-    ParamSpec("safe_state", "p0", "p0: both muscles at P0 (joint centred and stiff); vent: "
-              "both at p_min (limp)", choices=SAFE_STATES),
-    ParamSpec("stop_max_speed", 30.0, "joint speed limit during a controlled stop; sets the "
-              "ramp rate R = stop_max_speed / (stop_dc_gain * 1.25)", range=(1.0, 500.0),
-              units="deg/s"),
-    ParamSpec("stop_dc_gain", DC_GAIN_DEG_PER_KPA, "the joint's static gain d(theta)/d(dP) "
-              "near P0 (rig: 0.595)", range=(0.01, 100.0), units="deg/kPa"),
-    ParamSpec("stop_blend_time", 0.15, "S-curve blend of the stop ramp: the rate changes "
-              "linearly over this time (about one natural period 2 pi / omega_n of the "
-              "joint; 0 = linear ramp)", range=(0.0, 2.0), units="s"),
-    ParamSpec("resume_tolerance", 1000.0, "after an unlatched stop (ramping/safe) commands "
-              "further than this from the applied dP are approached by a slew at "
-              "resume_rate (resuming), closer ones are taken at once", range=(0.0, 50e3),
-              units="Pa"),
-    ParamSpec("resume_rate", 25e3, "slew rate of the applied dP while resuming after an "
-              "unlatched stop (linear: <= stop_max_speed / (stop_dc_gain * 2))",
-              range=(1.0, 1e6), units="Pa/s"),
-    ParamSpec("shutdown_ramp_max", 5.0, "longest blocking stop ramp at shutdown (a longer "
-              "ramp is compressed in time to fit)", range=(0.0, 30.0), units="s"),
-    ParamSpec("command_owner", "", "node name (optionally /namespace/name) allowed to "
-              "publish pressure_command; empty: the first publisher after activation owns the "
-              "valves until deactivation"),
-    ParamSpec("heartbeat_timeout", 0.35, "valve module heartbeat consumer time; activation "
-              "waits this long for the module's heartbeat", range=(0.01, 65.0), units="s",
-              read_only=True),
-    ParamSpec("latency_window", 12000, "command->write latency samples kept (ring buffer)",
-              range=(16, 10_000_000), read_only=True),
-    *can_param_specs(),
-)
+PARAMS: tuple[ParamSpec, ...] = (*VALVE_DRIVER_PARAMS, *can_param_specs())
 
 
 def _cross_check(v: dict[str, Any]) -> str | None:
-    if not v["p_min"] <= v["p0"] <= v["p_max"] or v["p_min"] >= v["p_max"]:
-        return f"need p_min <= p0 <= p_max and p_min < p_max, got {v['p_min']}, " \
-               f"{v['p0']}, {v['p_max']}"
-    safe = v["p0"] if v["safe_state"] == "p0" else v["p_min"]
-    if abs(v["can.valve_safe_pa"] - safe) > 0.5 * v["can.pressure_pa_per_count"]:
-        return (f"can.valve_safe_pa ({v['can.valve_safe_pa']:g} Pa, the valve module's own "
-                f"fallback when setpoints stop) must equal the driver's safe pressure "
-                f"({safe:g} Pa for safe_state={v['safe_state']}), or the module would undo the "
-                "safe state 100 ms after the driver stops writing")
-    if v["p_max"] > 32767 * v["can.pressure_pa_per_count"]:
-        return f"p_max {v['p_max']} Pa is not encodable with can.pressure_pa_per_count"
-    return can_config_error(v, heartbeat_timeout_s=v["heartbeat_timeout"])
-
-
-def guard_config(v: dict[str, Any]) -> GuardConfig:
-    """Build the :class:`GuardConfig` of a parameter set (taken on configure)."""
-    return GuardConfig(
-        p0=v["p0"], p_min=v["p_min"], p_max=v["p_max"],
-        safe_pa=v["p0"] if v["safe_state"] == "p0" else v["p_min"],
-        max_age_ns=int(v["max_command_age"] * 1e9), max_lead_ns=int(v["max_command_lead"] * 1e9),
-        hold_s=v["watchdog_hold"],
-        stop_rate=stop_rate(v["stop_max_speed"], v["stop_dc_gain"], SCURVE_MARGIN),
-        stop_blend=v["stop_blend_time"], resume_tolerance=v["resume_tolerance"],
-        resume_rate=v["resume_rate"],
-        shutdown_max_s=v["shutdown_ramp_max"])
+    return cross_check(v) or can_config_error(v, heartbeat_timeout_s=v["heartbeat_timeout"])
 
 
 class ValveDriver(ReleasingLifecycleNode):
     """Lifecycle node writing Eq. 1 set pressures to the valve module; see the module doc.
 
-    Parameters
-    ----------
-    **kwargs
-        Passed to :class:`rclpy.node.Node` (``context``, ``namespace``,
-        ``parameter_overrides``, ...).
+    ``**kwargs`` go to :class:`rclpy.node.Node` (``context``, ``namespace``,
+    ``parameter_overrides``, ``cli_args``). Counters (:data:`COUNTERS`) are attributes.
     """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("valve_driver", **kwargs)
-        self._params = ParameterTable(self, PARAMS, _cross_check)
+        self._params = p = ParameterTable(self, PARAMS, _cross_check)
         # every non-read-only parameter is a safety setting: changes only while unconfigured
         self.add_on_set_parameters_callback(self._configure_time_only)
         self.add_post_set_parameters_callback(self._log_change)
         self._clock = self.get_clock()
         self._bus: can.BusABC | None = None
-        self._active = False
-        self._state_label = "unconfigured"
-        self._guard = ValveGuard(guard_config(self._params.values))
-        self._watchdog: Any = None
-        self._poll: Any = None
-        self._stop_timer: Any = None
-        self._sub: Any = None
-        self._srv: Any = None
+        self._active, self._state_label, self._activate_fault = False, "unconfigured", ""
+        self._guard = ValveGuard(guard_config(p.values))
+        self._owner = OwnerLock(p["command_owner"])
+        self._watchdog = self._poll = self._stop_timer = self._sub = self._srv = None
         self._pubs: list[Any] = []
         self._applied_pub: Any = None
         self._state_pub: Any = None
-        self._published_state = ""
-        self._owner_gid: tuple[int, ...] | None = None
-        self._activate_fault = ""
-        self._topic = ""
-        self.accepted = self.rejected_nonfinite = self.rejected_stale = self.clamped = 0
-        self.refused = self.watchdog_trips = self.bus_errors = self.stops = 0
-        self._lat = np.zeros(self._params["latency_window"], dtype=np.int64)
-        self._lat_n = 0
+        self._published_state, self._topic = "", ""
+        for name in COUNTERS:
+            setattr(self, name, 0)
+        self._lat = LatencyRing(p["latency_window"])
         self._reported: dict[str, int] = {}
         self._throttle = Throttle(1.0)
         self._diag = Diagnostics(self, self._fill, hardware_id=(
-            f"{self._params['can.interface']}:{self._params['can.channel']}"
-            f"/node {self._params['can.valve_node_id']:#x}"))
+            f"{p['can.interface']}:{p['can.channel']}/node {p['can.valve_node_id']:#x}"))
         self._sp_msg = JointState(name=MUSCLES, effort=[0.0, 0.0])
         self._pr_msg = JointState(name=MUSCLES, effort=[0.0, 0.0])
         self._ap_msg = FluidPressure()
-        if self._params["autostart"] and self.trigger_configure() == _SUCCESS:
+        if p["autostart"] and self.trigger_configure() == _SUCCESS:
             self.trigger_activate()
 
     # --- parameters -----------------------------------------------------------------------
@@ -217,14 +126,11 @@ class ValveDriver(ReleasingLifecycleNode):
     def _on_command(self, msg: FluidPressure) -> None:
         if not self._active:
             return
-        guard = self._guard
-        stamp = msg.header.stamp
+        guard, stamp = self._guard, msg.header.stamp
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         now_ns = self._clock.now().nanoseconds
-        if self.count_publishers(self._topic) > 1 or self._owner_gid is None:
-            owner_fault = self._check_owner()
-            if owner_fault:
-                self._refused("refused_publisher", owner_fault)
+        if self.count_publishers(self._topic) > 1 or not self._owner.locked:
+            if self._owner_refused():
                 return
         before = guard.state
         verdict = guard.command(msg.fluid_pressure, stamp_ns, now_ns, time.monotonic())
@@ -233,46 +139,26 @@ class ValveDriver(ReleasingLifecycleNode):
         if verdict.write is None:
             if verdict.refused:
                 self._refused(verdict.key or "refused", verdict.reason or "")
-            elif verdict.key == "rejected_stale":
-                self.rejected_stale += 1
-                self._report("rejected_stale", verdict.reason or "")
             elif verdict.key:
+                self.rejected_stale += verdict.key == "rejected_stale"
                 self._report(verdict.key, verdict.reason or "")
             return
         if before in (HOLD, RAMPING, SAFE):
             self._stop_timer.cancel()
         if before != TRACKING and guard.state == TRACKING and before != IDLE:
             self.get_logger().info(f"resumed tracking from {before}")
-        p1, p2 = verdict.write
-        if not self._write(p1, p2, stamp):
-            return
-        self._lat[self._lat_n % self._lat.size] = self._clock.now().nanoseconds - stamp_ns
-        self._lat_n += 1
-        self._watchdog.reset()
-        self.accepted += 1
+        if self._write(*verdict.write, stamp):
+            self._lat.add(self._clock.now().nanoseconds - stamp_ns)
+            self._watchdog.reset()
+            self.accepted += 1
 
-    def _check_owner(self) -> str | None:
-        """Return why the publishers of pressure_command are not the one owner, or None."""
-        infos = self.get_publishers_info_by_topic(self._topic)
-        if not infos:
-            return None
-        if len(infos) > 1:
-            names = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos)
-            return (f"{len(infos)} publishers on {self._topic} ({names}): the valves accept one "
-                    "owner only")
-        info = infos[0]
-        gid = tuple(info.endpoint_gid)
-        owner = self._params["command_owner"]
-        if owner:
-            full = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-            if owner not in (info.node_name, full):
-                return f"publisher {full} of {self._topic} is not command_owner '{owner}'"
-        elif self._owner_gid is not None and gid != self._owner_gid:
-            return (f"the publisher of {self._topic} changed (now "
-                    f"{info.node_namespace.rstrip('/')}/{info.node_name}): owner locked to the "
-                    "first publisher until deactivation")
-        self._owner_gid = gid
-        return None
+    def _owner_refused(self) -> bool:
+        """Check the publishers of pressure_command against the one owner; refuse if not."""
+        fault = self._owner.check([(i.node_namespace, i.node_name, i.endpoint_gid) for i in
+                                   self.get_publishers_info_by_topic(self._topic)], self._topic)
+        if fault:
+            self._refused("refused_publisher", fault)
+        return fault is not None
 
     def _write(self, p1: float, p2: float, stamp: Any = None) -> bool:
         """Write RPDO1 and publish what was applied; a failure starts the controlled stop."""
@@ -285,17 +171,13 @@ class ValveDriver(ReleasingLifecycleNode):
                 self._begin_stop(f"bus_error: valve RPDO write failed: {exc}")
             return False
         self._guard.written((p1, p2))
-        if stamp is None:
-            stamp = self._clock.now().to_msg()
-        sp = self._sp_msg
-        sp.header.stamp = stamp
-        sp.effort[0] = p1
-        sp.effort[1] = p2
+        sp, ap = self._sp_msg, self._ap_msg
+        sp.header.stamp = ap.header.stamp = stamp if stamp is not None \
+            else self._clock.now().to_msg()
+        sp.effort[0], sp.effort[1] = p1, p2
+        ap.fluid_pressure = 0.5 * (p1 - p2)
         if self._pubs:
             self._pubs[0].publish(sp)
-        ap = self._ap_msg
-        ap.header.stamp = stamp
-        ap.fluid_pressure = 0.5 * (p1 - p2)
         if self._applied_pub is not None:
             self._applied_pub.publish(ap)
         self._publish_state()
@@ -315,14 +197,13 @@ class ValveDriver(ReleasingLifecycleNode):
     # --- safety -----------------------------------------------------------------------------
     def _refused(self, key: str, reason: str) -> None:
         self.refused += 1
-        if key == "refused_nonfinite":
-            self.rejected_nonfinite += 1
+        self.rejected_nonfinite += key == "refused_nonfinite"
         self._begin_stop(f"{key}: {reason}", key)
 
-    def _begin_stop(self, reason: str, key: str = "stop", latch: bool = True) -> None:
+    def _begin_stop(self, reason: str, key: str = "stop") -> None:
         """Latched controlled stop from the applied command (refusals, ~/stop, bus errors)."""
         first = self._guard.latched is None
-        self._guard.stop(reason, time.monotonic(), latch=latch)
+        self._guard.stop(reason, time.monotonic(), latch=True)
         if first:
             self.stops += 1
             self._diag.clear_last_fault()
@@ -348,13 +229,13 @@ class ValveDriver(ReleasingLifecycleNode):
 
     def _on_watchdog(self) -> None:
         self._watchdog.cancel()
-        reason = (f"watchdog: no valid pressure_command for "
-                  f"{self._params['command_timeout'] * 1e3:.0f} ms")
+        p = self._params
+        reason = f"watchdog: no valid pressure_command for {p['command_timeout'] * 1e3:.0f} ms"
         if self._active and self._guard.watchdog(time.monotonic(), reason):
             self.watchdog_trips += 1
             self._diag.fault("watchdog", f"{reason}: holding the applied command for "
-                             f"{self._params['watchdog_hold'] * 1e3:.0f} ms, then a controlled "
-                             f"stop to '{self._params['safe_state']}'", WARN)
+                             f"{p['watchdog_hold'] * 1e3:.0f} ms, then a controlled stop to "
+                             f"'{p['safe_state']}'", WARN)
             self._publish_state()
             self._run_stop()
 
@@ -363,42 +244,23 @@ class ValveDriver(ReleasingLifecycleNode):
             response.success, response.message = False, f"not active ({self._state_label})"
             return response
         self._begin_stop("stop requested on ~/stop", "stop_requested")
-        response.success = True
-        response.message = f"controlled stop: {self._guard.label()}"
+        response.success, response.message = True, f"controlled stop: {self._guard.label()}"
         return response
 
     def shutdown_safely(self) -> None:
-        """Blocking controlled stop to the safe state, then close the bus (CAN calls only).
+        """Blocking controlled stop to the safe state (:func:`run_shutdown`), then close the bus.
 
-        The ramp is the guard's (bounded by ``shutdown_ramp_max``: a longer one is compressed
-        in time). Works when ROS is already gone. If a write fails the valve module's own
-        (ramping) fallback takes over.
+        CAN calls only: works when ROS is already gone. If a write fails the valve module's
+        own (ramping) fallback takes over.
         """
         self._active = False
         bus, self._bus = getattr(self, "_bus", None), None
         if bus is None:
             return
-        valve, guard = self._valve, self._guard
-        ramp = guard.shutdown_ramp(time.monotonic())
-        deadline = ramp.t_end + 1.0  # steps are capped (PressureRamp.step): allow some stall
-        try:
-            while True:
-                pair = guard.tick(time.monotonic())
-                if pair is None:
-                    break
-                if time.monotonic() > deadline:
-                    pair = guard.safe_pair
-                valve.write_setpoints(bus, *pair)
-                guard.written(pair)
-                if guard.state != RAMPING or pair == guard.safe_pair:
-                    break
-                time.sleep(STOP_PERIOD)
-        except Exception:  # noqa: BLE001 - best effort on the way out
-            pass
-        try:
+        with contextlib.suppress(Exception):  # best effort on the way out
+            run_shutdown(self._guard, lambda p1, p2: self._valve.write_setpoints(bus, p1, p2))
+        with contextlib.suppress(Exception):
             bus.shutdown()
-        except Exception:  # noqa: BLE001
-            pass
 
     def destroy_node(self) -> None:
         """Safe state first, then the ROS entities."""
@@ -421,10 +283,8 @@ class ValveDriver(ReleasingLifecycleNode):
                 self._write(*pair)
         if not self._active:
             return
-        if self._guard.state == TRACKING and self._owner_gid is not None:
-            fault = self._check_owner()
-            if fault:
-                self._refused("refused_publisher", fault)
+        if self._guard.state == TRACKING and self._owner.locked:
+            self._owner_refused()
         try:
             fault = self._module.check(self._bus)
         except (can.CanError, OSError) as exc:
@@ -436,7 +296,7 @@ class ValveDriver(ReleasingLifecycleNode):
         if self._module.handle(rec, msg):
             return
         if self._valve.handle(rec, msg):
-            if self._active:
+            if self._active:  # stamp: the ROS time the module sampled (poll time - age)
                 mono, ros_ns = self._poll_t
                 ns = ros_ns - int((mono - self._valve.last_status_time) * 1e9)
                 m = self._pr_msg
@@ -451,18 +311,17 @@ class ValveDriver(ReleasingLifecycleNode):
         """Open the bus; take the safety parameters; create publishers, subscription, timers."""
         p = self._params
         try:
-            self._cfg = can_config(p.values, heartbeat_timeout_s=p["heartbeat_timeout"])
-            valve = self._cfg.valve_node_id
+            self._cfg = cfg = can_config(p.values, heartbeat_timeout_s=p["heartbeat_timeout"])
             self._bus = open_can_bus(p.values, receive_ids=(
-                self._cfg.valve_tpdo_id, self._cfg.heartbeat_id(valve),
-                self._cfg.emcy_id(valve)))
+                cfg.valve_tpdo_id, cfg.heartbeat_id(cfg.valve_node_id),
+                cfg.emcy_id(cfg.valve_node_id)))
         except (CanBusError, ValueError) as exc:
             self._diag.fault("bus_open", str(exc), ERROR)
             return _FAILURE
         self._guard = ValveGuard(guard_config(p.values))
-        self._decoder = FrameDecoder(self._cfg)
-        self._valve = ValveClient(self._cfg)
-        self._module = ModuleWatch(self._cfg, self._cfg.valve_node_id, p["heartbeat_timeout"])
+        self._owner = OwnerLock(p["command_owner"])
+        self._decoder, self._valve = FrameDecoder(cfg), ValveClient(cfg)
+        self._module = ModuleWatch(cfg, cfg.valve_node_id, p["heartbeat_timeout"])
         self._pubs = [self.create_lifecycle_publisher(JointState, name, QOS_STREAM)
                       for name in ("valve/setpoints", "valve/pressures")]
         self._applied_pub = self.create_publisher(FluidPressure, "valve/applied", QOS_STREAM)
@@ -482,32 +341,31 @@ class ValveDriver(ReleasingLifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Check the module is there, NMT start it, hold P0/P0, arm the watchdog."""
+        p = self._params
         try:
             fault = await_module(
                 self._bus, self._decoder, self._module.monitor, self._cfg.valve_node_id,
-                self._params["heartbeat_timeout"], self._on_frame,
-                f"valve module on {self._params['can.interface']}:{self._params['can.channel']}")
+                p["heartbeat_timeout"], self._on_frame,
+                f"valve module on {p['can.interface']}:{p['can.channel']}")
             if fault is None:
                 self._module.start(self._bus)
         except (can.CanError, OSError) as exc:
             fault = f"NMT start failed: {exc}"
+        self._activate_fault = f"activate refused: {fault}" if fault else ""
         if fault:
-            self._activate_fault = f"activate refused: {fault}"
             self._diag.fault("activate_refused", self._activate_fault, ERROR)
             return _FAILURE
-        self._activate_fault = ""
-        self._owner_gid = None
+        self._owner.release()
         self._stop_timer.cancel()
         pair = self._guard.activate()
         if pair is None:  # a stop ramp is still under way: let it finish
             self._run_stop()
         elif not self._write(*pair):
             return _FAILURE
-        self._watchdog = self.create_timer(
-            self._params["command_timeout"], self._on_watchdog, clock=steady_clock())
+        self._watchdog = self.create_timer(p["command_timeout"], self._on_watchdog,
+                                           clock=steady_clock())
         self._watchdog.cancel()
-        self._active = True
-        self._state_label = "active"
+        self._active, self._state_label = True, "active"
         self._diag.clear_last_fault()
         self._publish_state()
         return super().on_activate(state)
@@ -530,81 +388,50 @@ class ValveDriver(ReleasingLifecycleNode):
         for timer in (self._watchdog, self._poll, self._stop_timer):
             if timer is not None:
                 self.destroy_timer(timer)
-        self._watchdog = self._poll = self._stop_timer = None
-        if self._sub is not None:
-            self.destroy_subscription(self._sub)
-            self._sub = None
-        if self._srv is not None:
-            self.destroy_service(self._srv)
-            self._srv = None
+        for entity, destroy in ((self._sub, self.destroy_subscription),
+                                (self._srv, self.destroy_service),
+                                (self._applied_pub, self.destroy_publisher),
+                                (self._state_pub, self.destroy_publisher)):
+            if entity is not None:
+                destroy(entity)
         for pub in self._pubs:
             self.destroy_lifecycle_publisher(pub)
-        for pub in (self._applied_pub, self._state_pub):
-            if pub is not None:
-                self.destroy_publisher(pub)
-        self._pubs = []
-        self._applied_pub = self._state_pub = None
-        self._published_state = ""
-        self._state_label = label
+        self._watchdog = self._poll = self._stop_timer = self._sub = self._srv = None
+        self._pubs, self._applied_pub, self._state_pub = [], None, None
+        self._published_state, self._state_label = "", label
 
     # --- statistics and diagnostics -----------------------------------------------------------
-    def latency_samples_ns(self) -> np.ndarray:
+    def latency_samples_ns(self) -> Any:
         """Command stamp -> RPDO written latencies [ns], oldest first (last latency_window)."""
-        n, size = self._lat_n, self._lat.size
-        if n <= size:
-            return self._lat[:n].copy()
-        i = n % size
-        return np.concatenate((self._lat[i:], self._lat[:i]))
+        return self._lat.values()
 
     def latency_stats(self) -> dict[str, float]:
-        """Return ``p50``, ``p99``, ``max`` [s] and ``n`` of :meth:`latency_samples_ns`."""
-        samples = self.latency_samples_ns()
-        if samples.size == 0:
-            return {"p50": math.nan, "p99": math.nan, "max": math.nan, "n": 0}
-        p50, p99 = np.percentile(samples, (50.0, 99.0)) * 1e-9
-        return {"p50": float(p50), "p99": float(p99), "max": float(samples.max()) * 1e-9,
-                "n": int(samples.size)}
-
-    def reset_latency(self) -> None:
-        """Forget the latency samples (e.g. after a warm-up)."""
-        self._lat_n = 0
+        """``p50``, ``p99``, ``max``, ``mean`` [s] and ``n`` of :meth:`latency_samples_ns`."""
+        return self._lat.stats(1e-9)
 
     def _fill(self) -> tuple[int, str, dict[str, Any]]:
-        counters = {"accepted": self.accepted, "rejected_nonfinite": self.rejected_nonfinite,
-                    "rejected_stale": self.rejected_stale, "refused": self.refused,
-                    "stops": self.stops, "watchdog_trips": self.watchdog_trips,
-                    "bus_errors": self.bus_errors}
+        counters = {name: getattr(self, name) for name in COUNTERS}
         new = {k: v - self._reported.get(k, 0) for k, v in counters.items()}
         self._reported = counters
-        lat = self.latency_stats()
+        lat = self._lat.stats(1e-3)
         module = getattr(self, "_module", None)
         status = getattr(getattr(self, "_valve", None), "last_status", None)
-        guard = self._guard
         values: dict[str, Any] = {
-            "lifecycle_state": self._state_label, "state": guard.state,
-            "latched": guard.latched or "", "stop_reason": guard.stop_reason or "",
-            "safe_state": self._params["safe_state"],
-            "stop_rate_kpa_s": guard.cfg.stop_rate * 1e-3,
-            "p1_set_pa": guard.applied[0], "p2_set_pa": guard.applied[1],
-            "dp_applied_pa": guard.applied_dp, **counters,
-            "latency_p50_ms": lat["p50"] * 1e3, "latency_p99_ms": lat["p99"] * 1e3,
-            "latency_max_ms": lat["max"] * 1e3, "latency_n": lat["n"],
-            "p1_measured_pa": status.p1_pa if status else math.nan,
-            "p2_measured_pa": status.p2_pa if status else math.nan,
+            "lifecycle_state": self._state_label,
+            **guard_values(self._guard, self._params["safe_state"]), **counters,
+            "latency_p50_ms": lat["p50"], "latency_p99_ms": lat["p99"],
+            "latency_max_ms": lat["max"], "latency_n": lat["n"],
+            "p1_measured_pa": status.p1_pa if status else float("nan"),
+            "p2_measured_pa": status.p2_pa if status else float("nan"),
             "module_nmt_state": module.state if module else None,
             "frames_rejected": self._decoder.total_rejected if module else 0,
         }
-        if new["bus_errors"] or (self._active and module is not None and module.lost):
-            return ERROR, "valve module not reachable (bus error or heartbeat lost)", values
-        if self._activate_fault and not self._active:
-            return ERROR, self._activate_fault, values
-        if guard.latched:
-            return ERROR, f"stopped ({guard.state}, latched): {guard.latched}", values
-        if self._active and guard.state in (HOLD, RAMPING, SAFE, RESUMING) and guard.stop_reason:
-            return WARN, f"{guard.state}: {guard.stop_reason}", values
-        if new["rejected_stale"]:
-            return WARN, "commands rejected", values
-        return OK, self._state_label, values
+        level, message = driver_status(
+            self._guard, active=self._active, lifecycle=self._state_label,
+            unreachable=bool(new["bus_errors"]) or (
+                self._active and module is not None and module.lost),
+            activate_fault=self._activate_fault, new_stale=new["rejected_stale"])
+        return LEVELS[level], message, values
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -75,6 +75,7 @@ from pam_control.core.controllers import (
     SlidingModeController,
     _check_inputs,
 )
+from pam_control.core.sysid import lfilter
 
 __all__ = [
     "DEFAULT_DEAD_TIME",
@@ -82,15 +83,45 @@ __all__ = [
     "DelayCompensatedSMC",
     "DelayLagEstimate",
     "estimate_dead_time_and_lag",
+    "lag_filter",
     "make_afsmc_dc",
     "make_smc_dc",
     "reaching_gain_for_lag",
+    "tustin_lag",
 ]
 
 DEFAULT_DEAD_TIME: float = 0.030
 """Regulator dead time :math:`T_d` [s] of the ``realistic`` preset (identified: 6 samples)."""
 DEFAULT_LAG_TAU: float = 0.030
 r"""Regulator first-order lag :math:`\tau_v` [s] of the ``realistic`` preset."""
+
+
+def tustin_lag(lag_tau: float, dt: float) -> tuple[float, float]:
+    r"""Return :math:`(\lambda, g)` of the Tustin lag :math:`g(1 + q^{-1})/(1 - \lambda q^{-1})`.
+
+    :math:`\lambda = (2\tau_v - T)/(2\tau_v + T)`, :math:`g = T/(2\tau_v + T)` (unit DC gain)
+    for ``lag_tau`` :math:`\tau_v` [s] > 0 and ``dt`` T [s]; ``(0, 0)`` for no lag.
+    """
+    if lag_tau <= 0.0:
+        return 0.0, 0.0
+    return (2.0 * lag_tau - dt) / (2.0 * lag_tau + dt), dt / (2.0 * lag_tau + dt)
+
+
+def lag_filter(u: np.ndarray, dead_time_samples: int, lag_tau: float, dt: float) -> np.ndarray:
+    r"""Apply the regulator model :math:`L(q) = q^{-d} g (1 + q^{-1})/(1 - \lambda q^{-1})`.
+
+    From rest, over a whole record (the predictor of :class:`DelayCompensatedSMC` runs the
+    same filter one sample at a time); :func:`tustin_lag` gives :math:`\lambda, g`; with
+    ``lag_tau`` 0 it is the pure delay :math:`q^{-d}`.
+    """
+    d = int(dead_time_samples)
+    if lag_tau > 0.0:
+        lam, g = tustin_lag(lag_tau, dt)
+        num = np.concatenate([np.zeros(d), [g, g]])
+        return lfilter(num, [1.0, -lam], u)
+    out = np.zeros_like(u)
+    out[d:] = u[:u.size - d] if d else u
+    return out
 
 
 def reaching_gain_for_lag(lag_tau: float, dt: float = DEFAULT_DT) -> float:
@@ -190,12 +221,7 @@ class DelayCompensatedSMC:
         self._dead_time = td
         self._lag_tau = tau
         self._d = int(round(td / self._dt))
-        if tau > 0.0:
-            self._lam = (2.0 * tau - self._dt) / (2.0 * tau + self._dt)
-            self._g = self._dt / (2.0 * tau + self._dt)
-        else:
-            self._lam = 0.0
-            self._g = 0.0
+        self._lam, self._g = tustin_lag(tau, self._dt)
         if k_sw is None:
             k_sw = reaching_gain_for_lag(tau, self._dt) if tau > 0.0 else 0.5
         self._preview = bool(preview)

@@ -42,16 +42,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from pam_control.core.delay_comp import estimate_dead_time_and_lag, lag_filter
 from pam_control.core.sysid import (
     ArxFit,
     WhitenessTest,
     arx_to_continuous,
     fit_arx,
     fit_percent,
-    lfilter,
     second_order_zoh,
     second_order_zoh_delayed,
     simulate_arx,
@@ -518,19 +519,6 @@ class IdentificationResult:
     warnings: tuple[str, ...] = ()
 
 
-def lag_filter(u: np.ndarray, dead_time_samples: int, lag_tau: float, dt: float) -> np.ndarray:
-    r"""Apply the regulator model :math:`L(q)` of the module docstring to ``u``."""
-    d = int(dead_time_samples)
-    if lag_tau > 0.0:
-        lam = (2.0 * lag_tau - dt) / (2.0 * lag_tau + dt)
-        g = dt / (2.0 * lag_tau + dt)
-        num = np.concatenate([np.zeros(d), [g, g]])
-        return lfilter(num, [1.0, -lam], u)
-    out = np.zeros_like(u)
-    out[d:] = u[:u.size - d] if d else u
-    return out
-
-
 def _fit_and_score(y: np.ndarray, u: np.ndarray, n_est: int, na: int, nb: int, nk: int,
                    hac_lags: int = 0) -> tuple[ArxFit | None, float, float]:
     """IV fit on the estimation part; simulation fit [%] on validation and estimation."""
@@ -738,6 +726,76 @@ def _delay_free_intervals(fit: ArxFit, dt: float, cfg: AnalysisConfig) -> tuple[
                  for j, v in enumerate(nominal))
 
 
+def _black_box(ds: Dataset, n_est: int, cfg: AnalysisConfig, problems: list[str],
+               warnings: list[str]) -> tuple[Any, ...]:
+    """Select and summarise the black-box ARX; return ``(candidates, summary, w1, w2)``."""
+    candidates, chosen = select_arx(ds, n_est, cfg)
+    if chosen is None:
+        problems.append("no stable black-box ARX model fits the data")
+        return candidates, None, None, None
+    na, nb, nk = chosen
+    fit, val, est = _fit_and_score(ds.y, ds.u, n_est, na, nb, nk, hac_lags=cfg.hac_lags)
+    assert fit is not None
+    arx = summarize(fit, val, est, draws=cfg.monte_carlo, seed=cfg.seed)
+    y_val = ds.y[n_est:]
+    sim = simulate_arx(fit.a, fit.b, ds.u, nk)[n_est:]
+    a_poly = np.array([1.0, *fit.a])
+    b_poly = np.concatenate([np.zeros(nk), fit.b])
+    one_step = (np.convolve(ds.y, a_poly)[:ds.n] - np.convolve(ds.u, b_poly)[:ds.n])
+    w1 = whiteness_test(one_step[n_est:], cfg.whiteness_lags)
+    w2 = whiteness_test(y_val - sim, cfg.whiteness_lags)
+    if not (w1.white or w2.white):
+        warnings.append(
+            f"residuals are coloured (one-step Q = {w1.statistic:.0f}, simulation Q = "
+            f"{w2.statistic:.0f}, threshold {w1.threshold:.0f}): unmodelled dynamics or "
+            "nonlinearity (friction, backlash); the model is usable but approximate")
+    return candidates, arx, w1, w2
+
+
+def _check_structured(structured: StructuredModel | None, cfg: AnalysisConfig,
+                      problems: list[str], warnings: list[str]) -> None:
+    """Append why the controller's structured model is unusable (or doubtful)."""
+    if structured is None:
+        problems.append("validation failed: no stable model of the controller's structure "
+                        "(ARX(2,2) behind dead time and lag) fits the data")
+        return
+    s = structured.summary
+    if not s.stable:
+        problems.append("the structured model is unstable")
+    if s.validation_fit < cfg.min_validation_fit:
+        problems.append(
+            f"validation failed: the structured model reproduces only "
+            f"{s.validation_fit:.1f} % of the held-out data by simulation (need >= "
+            f"{cfg.min_validation_fit:g} %)")
+    if structured.b[0] == 0.0 or not all(math.isfinite(v) for v in structured.b):
+        problems.append("the structured model has no usable input gain b1")
+    if s.zero_outside_probability > 0.05:
+        warnings.append(
+            f"the zero of G as seen through the graph (-b2/b1 = "
+            f"{-s.fit.b[1] / s.fit.b[0]:+.3f}, with the sub-sample latency) is on or outside "
+            f"the unit circle in {100 * s.zero_outside_probability:.0f} % of the Monte "
+            "Carlo draws: a law must not invert it")
+
+
+def _cross_checks(ds: Dataset, n_est: int, cfg: AnalysisConfig,
+                  regulator: RegulatorModel | None,
+                  angle_only: StructuredModel | None) -> dict[str, float | str]:
+    """Dead time and lag by the other routes: angle only, and an ARX(3, 3) over the delay."""
+    cross: dict[str, float | str] = {}
+    if regulator is not None and angle_only is not None:
+        cross["angle_only_dead_time"] = angle_only.dead_time
+        cross["angle_only_lag_tau"] = angle_only.lag_tau
+        cross["angle_only_validation_fit"] = angle_only.summary.validation_fit
+    try:
+        est = estimate_dead_time_and_lag(ds.y[:n_est], ds.u[:n_est], cfg.dt,
+                                         tuple(range(1, 1 + int(cfg.max_dead_time / cfg.dt)
+                                                     + 2)))
+        cross.update({"arx33_dead_time": est.dead_time, "arx33_lag_tau": est.lag_tau})
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        cross["arx33_error"] = str(exc)
+    return cross
+
+
 def identify(ds: Dataset, cfg: AnalysisConfig | None = None) -> IdentificationResult:
     """Check the data, fit both model families, validate; see the module docstring."""
     cfg = cfg or AnalysisConfig()
@@ -746,64 +804,12 @@ def identify(ds: Dataset, cfg: AnalysisConfig | None = None) -> IdentificationRe
     if problems:
         return IdentificationResult(False, tuple(problems), ds, n_est)
     warnings: list[str] = []
-    candidates, chosen = select_arx(ds, n_est, cfg)
-    arx = w1 = w2 = None
-    if chosen is None:
-        problems.append("no stable black-box ARX model fits the data")
-    else:
-        na, nb, nk = chosen
-        fit, val, est = _fit_and_score(ds.y, ds.u, n_est, na, nb, nk, hac_lags=cfg.hac_lags)
-        assert fit is not None
-        arx = summarize(fit, val, est, draws=cfg.monte_carlo, seed=cfg.seed)
-        y_val = ds.y[n_est:]
-        sim = simulate_arx(fit.a, fit.b, ds.u, nk)[n_est:]
-        a_poly = np.array([1.0, *fit.a])
-        b_poly = np.concatenate([np.zeros(nk), fit.b])
-        one_step = (np.convolve(ds.y, a_poly)[:ds.n] - np.convolve(ds.u, b_poly)[:ds.n])
-        w1 = whiteness_test(one_step[n_est:], cfg.whiteness_lags)
-        w2 = whiteness_test(y_val - sim, cfg.whiteness_lags)
-        if not (w1.white or w2.white):
-            warnings.append(
-                f"residuals are coloured (one-step Q = {w1.statistic:.0f}, simulation Q = "
-                f"{w2.statistic:.0f}, threshold {w1.threshold:.0f}): unmodelled dynamics or "
-                "nonlinearity (friction, backlash); the model is usable but approximate")
+    candidates, arx, w1, w2 = _black_box(ds, n_est, cfg, problems, warnings)
     regulator = fit_regulator(ds, n_est, cfg)
     angle_only = fit_structured(ds, n_est, cfg)
     structured = angle_only if regulator is None else fit_structured(ds, n_est, cfg, regulator)
-    if structured is None:
-        problems.append("validation failed: no stable model of the controller's structure "
-                        "(ARX(2,2) behind dead time and lag) fits the data")
-    else:
-        s = structured.summary
-        if not s.stable:
-            problems.append("the structured model is unstable")
-        if s.validation_fit < cfg.min_validation_fit:
-            problems.append(
-                f"validation failed: the structured model reproduces only "
-                f"{s.validation_fit:.1f} % of the held-out data by simulation (need >= "
-                f"{cfg.min_validation_fit:g} %)")
-        if structured.b[0] == 0.0 or not all(math.isfinite(v) for v in structured.b):
-            problems.append("the structured model has no usable input gain b1")
-        if s.zero_outside_probability > 0.05:
-            warnings.append(
-                f"the zero of G as seen through the graph (-b2/b1 = "
-                f"{-s.fit.b[1] / s.fit.b[0]:+.3f}, with the sub-sample latency) is on or outside "
-                f"the unit circle in {100 * s.zero_outside_probability:.0f} % of the Monte "
-                "Carlo draws: a law must not invert it")
-    cross: dict[str, float | str] = {}
-    if regulator is not None and angle_only is not None:
-        cross["angle_only_dead_time"] = angle_only.dead_time
-        cross["angle_only_lag_tau"] = angle_only.lag_tau
-        cross["angle_only_validation_fit"] = angle_only.summary.validation_fit
-    try:
-        from pam_control.core.delay_comp import estimate_dead_time_and_lag
-
-        est = estimate_dead_time_and_lag(ds.y[:n_est], ds.u[:n_est], cfg.dt,
-                                         tuple(range(1, 1 + int(cfg.max_dead_time / cfg.dt)
-                                                     + 2)))
-        cross.update({"arx33_dead_time": est.dead_time, "arx33_lag_tau": est.lag_tau})
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        cross["arx33_error"] = str(exc)
+    _check_structured(structured, cfg, problems, warnings)
+    cross = _cross_checks(ds, n_est, cfg, regulator, angle_only)
     return IdentificationResult(
         ok=not problems, problems=tuple(problems), dataset=ds, n_estimation=n_est, arx=arx,
         arx_candidates=candidates, structured=structured, regulator=regulator,

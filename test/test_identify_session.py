@@ -1,0 +1,105 @@
+"""The identify run without ROS: Session (start, samples, supervision, status), command line."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pam_control.core.delay_comp import lag_filter, tustin_lag
+from pam_control.identify.cli import parse_args
+from pam_control.identify.params import IDENTIFY_PARAMS, cross_check, offline_parameters
+from pam_control.identify.session import SAMPLE_GAP_LIMIT, Session, applied_commands
+
+DEFAULTS = {s.name: s.default for s in IDENTIFY_PARAMS}
+NS = 1_000_000_000
+T = 0.005
+
+
+def session(**changes: object) -> Session:
+    return Session({**DEFAULTS, **changes}, now=0.0)
+
+
+def test_no_start_with_a_second_commander_and_start_timeout() -> None:
+    s = session()
+    assert s.sample(["pam_joint"], [0.0], 0, 0.0) is None  # not started: nothing commanded
+    assert not s.start(publishers=2) and "another node publishes" in s.start_error
+    assert s.finished and s.status()[0] == "ERROR"
+    late = session(**{"experiment.start_timeout": 1.0})
+    late.supervise(now=0.5, subscribers=0, publishers=1)
+    assert not late.start_error
+    late.supervise(now=1.5, subscribers=0, publishers=1)
+    assert "no valve driver on pressure_command" in late.start_error
+    assert late.experiment.record.t == []
+
+
+def test_samples_run_the_experiment_in_si_and_times_from_the_first_stamp() -> None:
+    s = session()
+    assert s.start(publishers=1)
+    t0 = 1234 * NS
+    dps = [s.sample(["other", "pam_joint"], [9.9, math.radians(0.5)], t0 + k * 5_000_000,
+                    k * T) for k in range(10)]
+    assert s.experiment.record.t[0] == 0.0 and s.experiment.record.t[-1] == pytest.approx(9 * T)
+    assert s.experiment.record.y[0] == pytest.approx(0.5)  # deg, of the named joint
+    assert dps == [u * 1e3 for u in s.experiment.record.u]  # kPa -> Pa on the topic
+    assert s.sample(["pam_joint", "other"], [math.nan], t0 + 50_000_000, 0.05) is None
+    s.pressure(t0 + 10_000_000, [210e3, 190e3])
+    s.setpoint(t0 + 10_000_000, [205e3, 195e3])
+    assert s.pressures == [(pytest.approx(0.01), pytest.approx(10.0))]
+    assert s.applied == {t0 + 10_000_000: pytest.approx(5.0)}
+
+
+def test_samples_that_stop_abort_and_a_second_commander_ramps_out() -> None:
+    s = session()
+    s.start(publishers=1)
+    s.sample(["pam_joint"], [0.0], 0, 0.0)
+    s.supervise(now=SAMPLE_GAP_LIMIT / 2, subscribers=1, publishers=1)
+    assert s.experiment.phase == "settle"
+    s.supervise(now=SAMPLE_GAP_LIMIT + 0.01, subscribers=1, publishers=1)
+    assert s.experiment.phase == "aborted" and "joint_states stopped" in s.experiment.message
+    assert s.transition() == ("fault", s.experiment.message) and s.transition() is None
+    assert s.status()[0] == "WARN"
+    other = session()
+    other.start(publishers=1)
+    other.sample(["pam_joint"], [0.0], 0, 0.0)
+    other.supervise(now=0.01, subscribers=1, publishers=2)
+    assert other.experiment.phase == "ramp" and "another node started" in other.experiment.message
+
+
+def test_applied_commands_follow_the_driver_and_its_watchdog() -> None:
+    t = [k * T for k in range(8)]
+    u = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+    assert applied_commands(t, u, 0, {}, T) == u  # no reports: as sent
+    applied = {0: 1.0, 5_000_000: 2.0, 10_000_000: 2.5}  # the third one clamped
+    got = applied_commands(t, u, 0, applied, T)
+    assert got[:3] == [1.0, 2.0, 2.5]
+    assert got[3:6] == [2.5, 2.5, 2.5] and got[6:] == [0.0, 0.0]  # 4 misses = 20 ms: safe
+
+
+def test_lag_filter_is_the_predictor_recursion() -> None:
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=200)
+    d, tau = 3, 0.03
+    lam, g = tustin_lag(tau, T)
+    assert (lam, g) == pytest.approx(((2 * tau - T) / (2 * tau + T), T / (2 * tau + T)))
+    w, prev, out = 0.0, np.r_[np.zeros(d + 1), x], []
+    for k in range(x.size):  # w_k = lam w_{k-1} + g (x_{k-d} + x_{k-d-1})
+        w = lam * w + g * (prev[k + 1] + prev[k])
+        out.append(w)
+    assert lag_filter(x, d, tau, T) == pytest.approx(np.asarray(out), abs=1e-10)
+    assert tustin_lag(0.0, T) == (0.0, 0.0)
+
+
+def test_command_line_options_and_offline_parameters() -> None:
+    o = parse_args(["--preset", "slow", "--rig-seed", "3", "--ros-args", "-p", "x:=1"])
+    assert (o.fake_rig, o.preset, o.rig_seed, o.namespace) == (True, "slow", 3, "/pam")
+    assert o.ros_args == ["--ros-args", "-p", "x:=1"] and o.unknown == []
+    o = parse_args(["--offline", "--bogus"])
+    assert o.offline and not o.fake_rig and o.namespace is None and o.unknown == ["--bogus"]
+    with pytest.raises(SystemExit, match="needs a value"):
+        parse_args(["--preset", "--ros-args"])
+    values = offline_parameters(["-p", "experiment.duration:=12", "-p", "output.dir:=/tmp/x"])
+    assert values["experiment.duration"] == 12.0 and cross_check(values) is None
+    with pytest.raises(ValueError, match="pilot_time"):
+        offline_parameters(["-p", "experiment.duration:=2.0"])

@@ -1,0 +1,142 @@
+"""The valve driver's logic without ROS: parameters, owner rule, shutdown ramp, status, Eq. 1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pam_control.canbus.valve_guard import (
+    RAMPING,
+    SAFE,
+    GuardConfig,
+    OwnerLock,
+    ValveGuard,
+    driver_status,
+    guard_values,
+    run_shutdown,
+)
+from pam_control.canbus.valve_params import (
+    VALVE_DRIVER_PARAMS,
+    cross_check,
+    guard_config,
+    safe_pressure,
+)
+from pam_control.core.joint import muscle_pressures
+from pam_control.core.metrics import LatencyRing
+from pam_control.nodes.can_params import can_param_specs
+
+MS = 1_000_000
+DEFAULTS = {s.name: s.default for s in (*VALVE_DRIVER_PARAMS, *can_param_specs())}
+
+
+def tracking(dp: float = 50e3, cfg: GuardConfig | None = None) -> ValveGuard:
+    g = ValveGuard(cfg or GuardConfig())
+    g.written(g.activate())
+    v = g.command(dp, 1000 * MS, 1000 * MS, 1.0)
+    g.written(v.write)
+    return g
+
+
+def test_guard_writes_eq1_of_core_joint() -> None:
+    g = ValveGuard(GuardConfig(p0=150e3, p_min=0.0, p_max=400e3, safe_pa=150e3))
+    g.activate()
+    assert g.command(-12.5e3, 0, 0, 0.0).write == muscle_pressures(-12.5e3, 150e3) \
+        == (137.5e3, 162.5e3)
+
+
+def test_cross_check_refuses_inconsistent_sets_with_a_reason() -> None:
+    assert cross_check(DEFAULTS) is None
+    assert "p_min <= p0 <= p_max" in cross_check({**DEFAULTS, "p_min": 300e3})
+    vent = {**DEFAULTS, "safe_state": "vent"}
+    assert safe_pressure(vent) == 0.0
+    assert "can.valve_safe_pa" in cross_check(vent)  # the module would undo the safe state
+    assert cross_check({**vent, "can.valve_safe_pa": 0.0}) is None
+    assert "not encodable" in cross_check({**DEFAULTS, "p_max": 1e6,
+                                           "can.pressure_pa_per_count": 10.0})
+
+
+def test_guard_config_converts_units() -> None:
+    cfg = guard_config({**DEFAULTS, "max_command_age": 0.004, "safe_state": "vent",
+                        "stop_max_speed": 0.595 * 1.25 * 20.0})
+    assert cfg.max_age_ns == 4 * MS and cfg.safe_pa == DEFAULTS["p_min"]
+    assert cfg.stop_rate == pytest.approx(20e3)  # Pa/s: speed / (gain * margin) in kPa/s
+
+
+def test_owner_lock_takes_the_first_publisher_and_keeps_it() -> None:
+    lock = OwnerLock()
+    assert lock.check([], "/pam/pressure_command") is None and not lock.locked
+    assert lock.check([("/pam", "ctrl", (1, 2))], "/t") is None and lock.locked
+    assert lock.check([("/pam", "ctrl", (1, 2))], "/t") is None
+    fault = lock.check([("/pam", "rogue", (3,))], "/t")
+    assert "changed (now /pam/rogue)" in fault
+    two = lock.check([("/pam", "ctrl", (1, 2)), ("/", "x", (4,))], "/t")
+    assert "2 publishers on /t (/pam/ctrl, /x)" in two
+    lock.release()
+    assert lock.check([("/pam", "rogue", (3,))], "/t") is None  # a new activation
+
+
+@pytest.mark.parametrize("owner", ["ctrl", "/pam/ctrl"])
+def test_owner_lock_with_a_named_owner(owner: str) -> None:
+    lock = OwnerLock(owner)
+    assert lock.check([("/pam", "ctrl", (1,))], "/t") is None
+    assert "is not command_owner" in lock.check([("/pam", "other", (2,))], "/t")
+
+
+def test_run_shutdown_ramps_at_the_stop_rate_to_the_safe_pair() -> None:
+    g = tracking(50e3, GuardConfig(stop_rate=40e3, stop_blend=0.0))
+    clock, writes = [1.0], []
+    run_shutdown(g, lambda p1, p2: writes.append((clock[0], p1, p2)),
+                 clock=lambda: clock[0], sleep=lambda dt: clock.__setitem__(0, clock[0] + dt))
+    t, p1, p2 = np.asarray(writes).T
+    assert (p1[-1], p2[-1]) == g.safe_pair and g.state == SAFE
+    dp = 0.5 * (p1 - p2)
+    rate = np.abs(np.diff(dp)) / np.diff(t)
+    assert np.max(rate) <= 40e3 * (1 + 1e-9)
+    assert t[-1] - t[0] == pytest.approx(50e3 / 40e3, abs=0.006)
+
+
+def test_run_shutdown_is_bounded_in_time_and_stops_on_a_stalled_clock() -> None:
+    g = tracking(50e3, GuardConfig(stop_rate=1e3, shutdown_max_s=0.5))
+    clock, writes = [1.0], []
+    run_shutdown(g, lambda p1, p2: writes.append((p1, p2)), clock=lambda: clock[0],
+                 sleep=lambda dt: clock.__setitem__(0, clock[0] + 0.2))
+    # a stalled machine (0.2 s per 5 ms step) falls behind the capped steps: one second past
+    # the (compressed) ramp's end the safe pair is written at once
+    assert writes[-1] == g.safe_pair
+    assert 0.5 < clock[0] - 1.0 <= 0.5 + 1.0 + 0.2 + 1e-9
+
+
+def test_run_shutdown_lets_a_write_error_through() -> None:
+    g = tracking()
+
+    def fail(p1: float, p2: float) -> None:
+        raise OSError("bus gone")
+
+    with pytest.raises(OSError):
+        run_shutdown(g, fail, clock=lambda: 1.0, sleep=lambda dt: None)
+
+
+def test_driver_status_most_severe_first() -> None:
+    g = tracking()
+    kw = {"active": True, "lifecycle": "active", "unreachable": False, "activate_fault": "",
+          "new_stale": 0}
+    assert driver_status(g, **kw) == ("OK", "active")
+    assert driver_status(g, **{**kw, "new_stale": 2}) == ("WARN", "commands rejected")
+    g.watchdog(2.0, "watchdog: silence")
+    assert driver_status(g, **kw) == ("WARN", "hold: watchdog: silence")
+    g.stop("stop requested", 2.0)
+    assert driver_status(g, **kw)[0] == "ERROR" and g.state == RAMPING
+    assert driver_status(g, **{**kw, "unreachable": True})[1].startswith("valve module not")
+    idle = ValveGuard(GuardConfig())
+    assert driver_status(idle, **{**kw, "active": False, "activate_fault": "no module"}) == \
+        ("ERROR", "no module")
+    values = guard_values(g, "p0")
+    assert values["dp_applied_pa"] == 50e3 and values["latched"] == "stop requested"
+
+
+def test_latency_ring_keeps_the_newest_oldest_first() -> None:
+    ring = LatencyRing(4)
+    for v in range(1, 7):
+        ring.add(v)
+    assert ring.values().tolist() == [3, 4, 5, 6]
+    assert ring.stats()["p50"] == 4.5 and ring.stats(0.5)["max"] == 3.0

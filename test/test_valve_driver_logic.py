@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import can
 import numpy as np
 import pytest
 
+from pam_control.canbus.codec import CanConfig, decode_valve_setpoints
+from pam_control.canbus.valve_driver_core import ValveDriverCore
 from pam_control.canbus.valve_guard import (
     RAMPING,
     SAFE,
@@ -140,3 +145,87 @@ def test_latency_ring_keeps_the_newest_oldest_first() -> None:
         ring.add(v)
     assert ring.values().tolist() == [3, 4, 5, 6]
     assert ring.stats()["p50"] == 4.5 and ring.stats(0.5)["max"] == 3.0
+
+
+# --- ValveDriverCore with a stand-in node and bus --------------------------------------------
+class FakeBus:
+    def __init__(self) -> None:
+        self.sent: list[tuple[float, float]] = []
+        self.fail = 0
+        self.closed = False
+
+    def send(self, msg: Any, timeout: float | None = None) -> None:
+        if self.fail:
+            self.fail -= 1
+            raise can.CanOperationError("Transmit buffer full")
+        self.sent.append(tuple(decode_valve_setpoints(CanConfig(), bytes(msg.data))))
+
+    def recv(self, timeout: float | None = None) -> None:
+        return None
+
+    def shutdown(self) -> None:
+        self.closed = True
+
+
+class FakeIO:
+    def __init__(self) -> None:
+        self.written: list[tuple[float, float]] = []
+        self.faults: list[tuple[str, str]] = []
+        self.timer = False
+
+    def publish_written(self, p1: float, p2: float, stamp: Any) -> None:
+        self.written.append((p1, p2))
+
+    def publish_pressures(self, stamp_ns: int, p1: float, p2: float) -> None:
+        pass
+
+    def publish_state(self) -> None:
+        pass
+
+    def report(self, key: str, message: str, level: str) -> None:
+        self.faults.append((key, level))
+
+    def fault(self, key: str, message: str, level: str, fresh: bool = False) -> None:
+        self.faults.append((key, level))
+
+    def set_stop_timer(self, running: bool) -> None:
+        self.timer = running
+
+    def log(self, message: str) -> None:
+        pass
+
+
+def active_core() -> tuple[ValveDriverCore, FakeIO, FakeBus]:
+    io, bus = FakeIO(), FakeBus()
+    core = ValveDriverCore(ValveGuard(GuardConfig()), io, 16)
+    core.attach(bus, CanConfig(), ValveGuard(GuardConfig(stop_blend=0.0)), OwnerLock(), 0.35, 0)
+    core.owner.release()
+    core.guard.written(core.guard.activate())
+    core.active = True
+    return core, io, bus
+
+
+def test_core_writes_accepted_commands_and_counts_rejections() -> None:
+    core, io, bus = active_core()
+    assert core.command(25e3, 1000 * MS, 1000 * MS)
+    assert bus.sent[-1] == io.written[-1] == (225e3, 175e3) and core.accepted == 1
+    assert not core.command(25e3, 900 * MS, 1000 * MS)  # older than the last accepted
+    assert core.rejected_stale == 1 and ("rejected_stale", "WARN") in io.faults
+    assert not core.command(float("nan"), 1005 * MS, 1005 * MS)
+    assert core.refused == core.rejected_nonfinite == 1
+    assert core.guard.state == RAMPING and core.guard.latched and io.timer
+    assert core.status("active", "", "p0")[0] == "ERROR"
+
+
+def test_core_bus_error_starts_the_controlled_stop_and_shutdown_reaches_safe() -> None:
+    core, io, bus = active_core()
+    core.command(50e3, 1000 * MS, 1000 * MS)
+    bus.fail = 1
+    assert not core.command(50e3, 1005 * MS, 1005 * MS)
+    assert core.bus_errors == 1 and core.guard.latched and core.stops == 1
+    assert core.status("active", "", "p0")[0] == "ERROR"
+    core.shutdown()
+    assert bus.closed and core.bus is None and not core.active
+    assert bus.sent[-1] == core.guard.safe_pair
+    dp = [0.5 * (p1 - p2) for p1, p2 in bus.sent[1:]]
+    assert max(abs(b - a) for a, b in zip(dp[:-1], dp[1:], strict=True)) < 50e3  # a ramp

@@ -15,10 +15,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from pam_control.core.params import describe_specs
+from pam_control.core.units import DEG_PER_RAD
 from pam_control.identify.design import ABORTED, Experiment
 from pam_control.identify.params import IDENTIFY_PARAMS, analysis_config, experiment_config
 
-__all__ = ["DESCRIPTION", "OFFLINE_LATENCY", "Options", "parse_args", "run_offline", "usage"]
+__all__ = ["DESCRIPTION", "OFFLINE_LATENCY", "Options", "parse_args", "rig_description",
+           "run_offline", "usage"]
 
 DESCRIPTION = ("Identifies the joint through the graph (PRBS dP on pressure_command, angle "
                "from joint_states) and writes the afsmc_controller model file and a report.")
@@ -77,6 +79,15 @@ def parse_args(argv: Sequence[str]) -> Options:
         or "events"
     opts.unknown = own
     return opts
+
+
+def rig_description(fake: bool, preset: str, rig_seed: int) -> tuple[str, float]:
+    """Return the rig's name in the report and its ADC resolution [deg] (0: unknown, real rig)."""
+    if not fake:
+        return "graph (real drivers)", 0.0
+    from pam_control.rig.presets import load_preset
+
+    return f"fake rig {preset} (seed {rig_seed})", load_preset(preset).rad_per_count * DEG_PER_RAD
 
 
 def usage() -> str:

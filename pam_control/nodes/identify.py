@@ -1,18 +1,14 @@
 r"""identify: identify the joint through the graph and write the controller's model.
 
 One ``pressure_command`` (ΔP [Pa], stamped with the sample it answers) per ``joint_states``
-sample, event-driven at 200 Hz as ``afsmc_controller`` does, through the unchanged
-``valve_driver``; ``valve/pressures`` (the regulators' own sensors) give their dead time and
-lag. The experiment, its supervision and the analysis are the pure
-:class:`pam_control.identify.session.Session` (parameters :mod:`pam_control.identify.params`,
-command line :mod:`pam_control.identify.cli`); this module is its ROS shell. Leaving the
-envelope, Ctrl-C or SIGTERM end the run with ΔP ramped to 0. Into ``output.dir``:
-``report.md``, figures, ``result.json`` and, only if the experiment and the model pass every
-check, ``afsmc_controller_identified.yaml`` for ``afsmc_controller --params-file``.
-
-``identify --fake-rig --preset NAME`` also runs fake_hardware, valve_driver and angle_sensor
-in this process (python-can's in-process bus needs that). Exit code 0: model written; 1:
-experiment or model rejected; 2: start-up error. Details: ``msg_docs/identify.md``.
+sample, event-driven as ``afsmc_controller`` does, through the unchanged ``valve_driver``;
+``valve/pressures`` give the regulators' dead time and lag. The run (experiment,
+supervision, analysis, outputs) is the pure :class:`pam_control.identify.session.Session`
+(parameters :mod:`~pam_control.identify.params`, command line
+:mod:`~pam_control.identify.cli`); this module is its ROS shell. ``--fake-rig`` / ``--preset
+NAME`` also run fake_hardware, valve_driver and angle_sensor in this process (python-can's
+in-process bus needs that). Exit code 0: model written; 1: experiment or model rejected; 2:
+start-up error. Details: ``msg_docs/identify.md``.
 """
 
 from __future__ import annotations
@@ -28,18 +24,15 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, JointState
 
-from pam_control.core.units import DEG_PER_RAD
-from pam_control.identify.analysis import IdentificationResult
-from pam_control.identify.cli import DESCRIPTION, parse_args, run_offline, usage
+from pam_control.identify.cli import DESCRIPTION, parse_args, rig_description, run_offline, usage
 from pam_control.identify.params import IDENTIFY_PARAMS, cross_check
-from pam_control.identify.session import Session, applied_commands
+from pam_control.identify.session import Session
 from pam_control.launcher.config import NODE_CLASSES, RunConfig
 from pam_control.nodes.diagnostics import ERROR, LEVELS, Diagnostics
 from pam_control.nodes.params import ParameterTable
 from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, steady_clock
 
-__all__ = ["DESCRIPTION", "Identify", "PARAMS", "applied_commands", "fake_rig_nodes",
-           "finish_run", "main"]
+__all__ = ["DESCRIPTION", "Identify", "PARAMS", "fake_rig_nodes", "finish_run", "main"]
 
 PARAMS = IDENTIFY_PARAMS
 SUPERVISION_PERIOD = 0.05
@@ -138,15 +131,6 @@ class Identify(Node):
     def _fill(self) -> tuple[int, str, dict[str, Any]]:
         level, message, values = self.session.status()
         return LEVELS[level], message, values
-
-    def analyse(self, quantum_deg: float = 0.0) -> IdentificationResult | None:
-        """Analyse the recorded excitation (None if there was none to analyse)."""
-        return self.session.analyse(quantum_deg)
-
-    @property
-    def params(self) -> dict[str, Any]:
-        """The node's parameter values."""
-        return dict(self._params.values)
 
 
 # --- the executable ---------------------------------------------------------------------------
@@ -262,13 +246,9 @@ def finish_run(node: Identify, drivers: list[Any], fake: bool, preset: str,
         safe = getattr(n, "shutdown_safely", None)
         if safe is not None:
             safe()
-    quantum = 0.0
-    if fake and not node.session.start_error:
-        from pam_control.rig.presets import load_preset
-
-        quantum = load_preset(preset).rad_per_count * DEG_PER_RAD
-    rig = f"fake rig {preset} (seed {rig_seed})" if fake else "graph (real drivers)"
-    return node.session.finish(rig, quantum)
+    if node.session.start_error:
+        return node.session.finish("", 0.0)
+    return node.session.finish(*rig_description(fake, preset, rig_seed))
 
 
 if __name__ == "__main__":

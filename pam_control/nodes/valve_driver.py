@@ -86,22 +86,6 @@ class ValveDriver(ReleasingLifecycleNode):
         if p["autostart"] and self.trigger_configure() == _SUCCESS:
             self.trigger_activate()
 
-    @property
-    def _guard(self) -> ValveGuard:
-        return self._core.guard
-
-    @property
-    def _module(self) -> Any:
-        return self._core.module
-
-    @property
-    def _bus(self) -> Any:
-        return self._core.bus
-
-    @_bus.setter
-    def _bus(self, bus: Any) -> None:
-        self._core.bus = bus
-
     # --- parameters -----------------------------------------------------------------------
     def _configure_time_only(self, params: list[Any]) -> SetParametersResult:
         """Refuse any change of a safety parameter unless the node is unconfigured."""
@@ -323,8 +307,12 @@ class ValveDriver(ReleasingLifecycleNode):
         return LEVELS[level], message, values
 
 
-for _name in COUNTERS:  # read-only views of the core's counters
-    setattr(ValveDriver, _name, property(lambda self, n=_name: getattr(self._core, n)))
+# Views of the core for tools and tests: its counters, guard, module watch and bus (settable:
+# None makes a dead driver's shutdown a no-op).
+for _name, _attr in (*((c, c) for c in COUNTERS), ("_guard", "guard"), ("_module", "module")):
+    setattr(ValveDriver, _name, property(lambda self, a=_attr: getattr(self._core, a)))
+ValveDriver._bus = property(lambda self: self._core.bus,  # type: ignore[attr-defined]
+                            lambda self, bus: setattr(self._core, "bus", bus))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -283,10 +283,6 @@ class ValveClient:
         bus.send(make_message(arb, data))
         self.writes += 1
 
-    def write_safe(self, bus: can.BusABC) -> None:
-        """Send the module's safe output (``valve_safe_pa`` on both channels)."""
-        self.write_setpoints(bus, self.cfg.valve_safe_pa, self.cfg.valve_safe_pa)
-
     def handle(self, rec: Record, msg: Any = None) -> bool:
         """Keep ``rec`` if it is a valve TPDO1; usable as an ``on_frame`` callback."""
         if type(rec) is ValveStatus:

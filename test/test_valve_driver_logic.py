@@ -214,6 +214,8 @@ def test_core_writes_accepted_commands_and_counts_rejections() -> None:
     assert not core.command(float("nan"), 1005 * MS, 1005 * MS)
     assert core.refused == core.rejected_nonfinite == 1
     assert core.guard.state == RAMPING and core.guard.latched and io.timer
+    # a refused command is the first stop: counted, and its ERROR is reported at once
+    assert core.stops == 1 and ("refused_nonfinite", "ERROR") in io.faults
     assert core.status("active", "", "p0")[0] == "ERROR"
 
 

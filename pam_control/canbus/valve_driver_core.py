@@ -115,12 +115,14 @@ class ValveDriverCore:
         """Check and apply one ΔP command [Pa]; True if written (restart the watchdog)."""
         guard = self.guard
         before = guard.state
+        latched_before = guard.latched is not None
         verdict = guard.command(dp, stamp_ns, now_ns, time.monotonic())
         if verdict.key == "resuming" and before != "resuming":
             self.io.report("resuming", f"after a stop, {guard.stop_reason}", "WARN")
         if verdict.write is None:
-            if verdict.refused:
-                self.refuse(verdict.key or "refused", verdict.reason or "")
+            if verdict.refused:  # the guard latched itself: this is the first stop unless it was
+                self.refuse(verdict.key or "refused", verdict.reason or "",
+                            first=not latched_before)
             elif verdict.key:
                 self.rejected_stale += verdict.key == "rejected_stale"
                 self.io.report(verdict.key, verdict.reason or "", "WARN")
@@ -150,15 +152,18 @@ class ValveDriverCore:
         return True
 
     # --- stops -------------------------------------------------------------------------------
-    def refuse(self, key: str, reason: str) -> None:
+    def refuse(self, key: str, reason: str, first: bool | None = None) -> None:
         """Refuse a command or publisher: latched controlled stop."""
         self.refused += 1
         self.rejected_nonfinite += key == "refused_nonfinite"
-        self.begin_stop(f"{key}: {reason}", key)
+        self.begin_stop(f"{key}: {reason}", key, first)
 
-    def begin_stop(self, reason: str, key: str = "stop") -> None:
-        """Latched controlled stop from the applied command (refusals, ~/stop, bus errors)."""
-        first = self.guard.latched is None
+    def begin_stop(self, reason: str, key: str = "stop", first: bool | None = None) -> None:
+        """Latched controlled stop from the applied command (refusals, ~/stop, bus errors).
+
+        ``first``: whether this is the first stop (default: nothing latched yet).
+        """
+        first = self.guard.latched is None if first is None else first
         self.guard.stop(reason, time.monotonic(), latch=True)
         if first:
             self.stops += 1

@@ -23,6 +23,7 @@ __all__ = [
     "AdcCalibration",
     "JointDescription",
     "adc_calibration",
+    "joint_index",
     "muscle_pressures",
 ]
 
@@ -30,6 +31,20 @@ ADC_COUNTS = 4096
 """Counts over the potentiometer's electrical range (12-bit ADC), the package default."""
 ADC_OFFSET_COUNTS = 2048
 """ADC counts at θ = 0, the package default."""
+
+
+def joint_index(names: Any, n_positions: int, joint: str) -> int | None:
+    """Return the index of ``joint`` in a ``JointState``'s names, or None if it is not there.
+
+    An unnamed message with one position is taken as this joint's (a bare sensor).
+    """
+    if len(names) == 1 and names[0] == joint or not names and n_positions == 1:
+        idx = 0
+    elif joint in names:
+        idx = list(names).index(joint)
+    else:
+        return None
+    return idx if idx < n_positions else None
 
 
 def muscle_pressures(dp: float, p0: float) -> tuple[float, float]:

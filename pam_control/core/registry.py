@@ -43,6 +43,7 @@ __all__ = [
     "REGISTRY",
     "SHARED_PARAMS",
     "ControllerMode",
+    "ModeBank",
     "Registry",
     "build_joint_controller",
     "default_values",
@@ -353,6 +354,60 @@ REGISTRY = Registry((
         _rh_factory("rh_smc", False), params=_rh_specs("rh_smc", False), uses=_TIMED_USES),
 ))
 """The package's controller modes, in ``mode_index`` order."""
+
+
+class ModeBank:
+    """Controllers built and validated for a parameter change, put in place once accepted.
+
+    The node's on-set callback calls :meth:`validate` with the would-be parameter set (every
+    mode whose parameters change is built: its ``ValueError`` is the refusal's reason); the
+    post-set callback calls :meth:`apply`, which puts exactly the controllers that were
+    validated into the :class:`JointController` (``replace``: bumpless hand-over).
+    """
+
+    def __init__(self, registry: Registry) -> None:
+        self.registry = registry
+        self._candidates: dict[str, tuple[tuple[Any, ...], Any]] = {}
+
+    def _key(self, mode: str, values: Mapping[str, Any]) -> tuple[Any, ...]:
+        return tuple(tuple(v) if isinstance(v, list) else v
+                     for v in (values[k] for k in self.registry[mode].keys))
+
+    def build(self, mode: str, values: Mapping[str, Any]) -> Any:
+        """Return the controller of ``mode`` for ``values``: the validated one, else a new one."""
+        cached = self._candidates.pop(mode, None)
+        if cached is not None and cached[0] == self._key(mode, values):
+            return cached[1]
+        return self.registry[mode].build(values)
+
+    def build_all(self, values: Mapping[str, Any], mode: str) -> JointController:
+        """Build a :class:`JointController` over every mode, ``mode`` active."""
+        return JointController({m: self.build(m, values) for m in self.registry.names}, mode)
+
+    def validate(self, old: Mapping[str, Any], new: Mapping[str, Any]) -> str | None:
+        """Build every mode whose parameters differ between ``old`` and ``new``; the reason."""
+        self._candidates.clear()
+        try:
+            for m in self.registry:
+                if any(new[k] != old[k] for k in m.keys):
+                    self._candidates[m.name] = (self._key(m.name, new), m.build(new))
+        except ValueError as exc:
+            self._candidates.clear()
+            return str(exc)
+        return None
+
+    def apply(self, core: JointController, changed: Mapping[str, Any],
+              values: Mapping[str, Any]) -> list[str]:
+        """Put the new controllers of the modes ``changed`` touches into ``core``; their names.
+
+        A change of ``mode`` switches bumplessly after the controllers are replaced.
+        """
+        rebuilt = [m.name for m in self.registry if any(k in changed for k in m.keys)]
+        for mode in rebuilt:
+            core.replace(mode, self.build(mode, values))
+        if "mode" in changed:
+            core.set_mode(values["mode"])
+        return rebuilt
 
 
 def default_values(registry: Registry = REGISTRY) -> dict[str, Any]:

@@ -57,6 +57,7 @@ __all__ = [
     "Tick",
     "is_saturated",
     "loop_status",
+    "loop_values",
     "supervisor_config",
 ]
 
@@ -734,3 +735,16 @@ def loop_status(loop: ControlLoop, since: Mapping[str, int], *, sample_age: floa
     if loop.counters["samples"] == 0:
         return "OK", "waiting for joint_states"
     return "OK", f"{getattr(loop.controller, 'mode', 'loop')} running"
+
+
+def loop_values(loop: ControlLoop, counters: Mapping[str, int], latency_ms: Mapping[str, float],
+                cost_us: Mapping[str, float]) -> dict[str, Any]:
+    """Return the ``/diagnostics`` values of the loop: mode, stop, counters, latency, cost."""
+    return {
+        "mode": getattr(loop.controller, "mode", ""), "protective_stop": loop.stopped,
+        **counters,
+        "latency_p50_ms": latency_ms["p50"], "latency_p99_ms": latency_ms["p99"],
+        "latency_max_ms": latency_ms["max"], "latency_n": latency_ms["n"],
+        "saturation_share": counters["saturated"] / max(counters["commands"], 1),
+        "callback_command_p50_us": cost_us["p50"], "callback_command_p99_us": cost_us["p99"],
+    }

@@ -17,7 +17,6 @@ import array
 import math
 import sys
 import time
-from collections.abc import Mapping
 from typing import Any
 
 from rclpy.node import Node
@@ -26,17 +25,19 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayou
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from pam_control.core.controller_params import node_params
+from pam_control.core.joint import joint_index
 from pam_control.core.metrics import LatencyRing
 from pam_control.core.params import ParamSpec
 from pam_control.core.reference_window import WindowStore, window_from_trajectory
-from pam_control.core.registry import REGISTRY, JointController, Registry
+from pam_control.core.registry import REGISTRY, JointController, ModeBank, Registry
 from pam_control.core.state_layout import MODE_INDEX_STOPPED, fill_state, labels
 from pam_control.core.supervisor import (
     SKIP,
     STOP,
-    SUPERVISOR_PARAMS,
     ControlLoop,
     loop_status,
+    loop_values,
     supervisor_config,
 )
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
@@ -48,26 +49,6 @@ from pam_control.nodes.runtime import run_node
 NODE_NAME = "afsmc_controller"
 VALVE_TRACKING = ("tracking", "idle")
 """``valve/state`` values in which the valves follow this node's commands."""
-
-
-
-def node_params(registry: Registry = REGISTRY) -> tuple[ParamSpec, ...]:
-    """Return every parameter: the mode, the node's, the supervisor's, the registry's."""
-    mode = ParamSpec("mode", "rh_afsmc", "Active controller mode (registry); switches at runtime "
-                     "without a jump (bumpless hand-over)", choices=registry.names)
-    return (mode, *NODE_PARAMS, *SUPERVISOR_PARAMS, *registry.specs())
-
-
-NODE_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("joint_name", "pam_joint", "Joint to control in joint_states and reference "
-              "(config/joint.yaml, shared by every node)", read_only=True),
-    ParamSpec("sample_timeout", 0.1, "ERROR on /diagnostics when no joint_states arrived "
-              "for this long after the first", units="s", range=(0.01, 10.0)),
-    ParamSpec("latency_warn", 0.002, "WARN on /diagnostics when the p99 sample->command "
-              "latency exceeds this", units="s", range=(1e-6, 1.0)),
-    ParamSpec("stats_window", 2000, "Samples kept for the latency / cost percentiles",
-              range=(10, 1_000_000), read_only=True),
-)
 
 PARAMS: tuple[ParamSpec, ...] = node_params(REGISTRY)
 """Every parameter of the node with the package's registry (``--help``, config test)."""
@@ -88,16 +69,16 @@ class AfsmcController(Node):
     def __init__(self, registry: Registry = REGISTRY, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self.registry = registry
-        self._candidates: dict[str, tuple[tuple[Any, ...], Any]] = {}
+        self._bank = ModeBank(registry)
         self.params = ParameterTable(self, node_params(registry),
                                      cross_check=self._cross_check, on_change=self._on_params)
         p = self.params.values
         self._joint = p["joint_name"]
         self._period_ns = round(p["sample_period"] * 1e9)
-        controllers = {m.name: self._candidate(m.name, p) for m in registry}
         self._windows = WindowStore(depth=3)
-        self.loop = ControlLoop(JointController(controllers, p["mode"]),
-                                supervisor_config(p), self._windows)
+        self.loop = ControlLoop(self._bank.build_all(p, p["mode"]), supervisor_config(p),
+                                self._windows)
+        controllers = self.loop.controller.controllers
         self._io = {"wrong_joint": 0, "references": 0, "reference_rejected": 0}
         self._joints_seen: list[str] = []
         self._reported: dict[str, int] = {}
@@ -127,41 +108,19 @@ class AfsmcController(Node):
         self.diagnostics = Diagnostics(self, self._fill_diagnostics, hardware_id=self._joint)
 
     # ------------------------------------------------------------------ parameters
-    def _candidate(self, mode: str, values: Mapping[str, Any]) -> Any:
-        """Return the controller of ``mode`` for ``values``: the one validated, else a new one."""
-        entry = self.registry[mode]
-        key = tuple(_hashable(values[k]) for k in entry.keys)
-        cached = self._candidates.pop(mode, None)
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        return entry.build(values)
-
-    def _changed_modes(self, values: Mapping[str, Any]) -> list[str]:
-        old = self.params.values
-        return [m.name for m in self.registry if any(values[k] != old[k] for k in m.keys)]
-
     def _cross_check(self, values: dict[str, Any]) -> str | None:
         try:
             supervisor_config(values)
-            if getattr(self, "loop", None) is None:
-                return None
-            for mode in self._changed_modes(values):
-                entry = self.registry[mode]
-                key = tuple(_hashable(values[k]) for k in entry.keys)
-                self._candidates[mode] = (key, entry.build(values))
         except ValueError as exc:
-            self._candidates.clear()
             return str(exc)
-        return None
+        if getattr(self, "loop", None) is None:
+            return None
+        return self._bank.validate(self.params.values, values)
 
     def _on_params(self, changed: dict[str, Any]) -> None:
         values = self.params.values
-        core = self.loop.controller
-        rebuilt = [m.name for m in self.registry if any(k in changed for k in m.keys)]
-        for mode in rebuilt:
-            core.replace(mode, self._candidate(mode, values))
+        rebuilt = self._bank.apply(self.loop.controller, changed, values)
         if "mode" in changed:
-            core.set_mode(values["mode"])
             self.get_logger().info(f"mode -> {values['mode']} (bumpless)")
         if rebuilt:
             self.get_logger().info(f"controller parameters changed: {sorted(changed)}")
@@ -170,17 +129,10 @@ class AfsmcController(Node):
     # -------------------------------------------------------------------- hot path
     def _on_joint_state(self, msg: JointState) -> None:
         t_enter = time.perf_counter_ns()
-        names = msg.name
-        if len(names) == 1 and names[0] == self._joint or not names and len(msg.position) == 1:
-            idx = 0
-        elif self._joint in names:
-            idx = list(names).index(self._joint)
-        else:
+        idx = joint_index(msg.name, len(msg.position), self._joint)
+        if idx is None:
             self._io["wrong_joint"] += 1
-            self._joints_seen = list(names)
-            return
-        if idx >= len(msg.position):
-            self._io["wrong_joint"] += 1
+            self._joints_seen = list(msg.name)
             return
         stamp = msg.header.stamp
         t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -281,15 +233,8 @@ class AfsmcController(Node):
         since = {k: v - self._reported.get(k, 0) for k, v in c.items()}
         self._reported = c
         lat = self._latency.stats(1e-6)
-        cost = self._cost.stats(1e-3)
-        values: dict[str, Any] = {
-            "mode": self.loop.controller.mode, "protective_stop": self.loop.stopped, **c,
-            "latency_p50_ms": lat["p50"], "latency_p99_ms": lat["p99"],
-            "latency_max_ms": lat["max"], "latency_n": lat["n"],
-            "saturation_share": c["saturated"] / max(c["commands"], 1),
-            "callback_command_p50_us": cost["p50"], "callback_command_p99_us": cost["p99"],
-            "valve_state": self._valve_state,
-        }
+        values = {**loop_values(self.loop, c, lat, self._cost.stats(1e-3)),
+                  "valve_state": self._valve_state}
         level, message = loop_status(
             self.loop, since, sample_age=time.monotonic() - self._last_rx,
             sample_timeout=self.params["sample_timeout"], latency_p99_ms=lat["p99"],
@@ -297,10 +242,6 @@ class AfsmcController(Node):
             joints_seen=self._joints_seen, valve_age=time.monotonic() - self._valve_rx,
             valve_state=self._valve_state)
         return LEVELS[level], message, values
-
-
-def _hashable(value: Any) -> Any:
-    return tuple(value) if isinstance(value, list) else value
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,7 +23,11 @@ from pam_test_utils import REPO, spin_until
 from pam_control.core import metrics
 from pam_control.core.trajectories import make_trajectory
 from pam_control.core.units import DEG_PER_RAD, P0_PA
-from pam_control.experiments.offline import build_controller
+from pam_control.experiments.offline import (
+    build_controller,
+    identified_model,
+    uses_identified_model,
+)
 from pam_control.launcher.config import RunConfig
 from pam_control.launcher.graph import Graph
 from pam_control.rig.physics import RigModel
@@ -73,9 +77,9 @@ def _offline_p95(mode: str, latency_s: float, duration: float) -> float:
     traj = make_trajectory("sine", amplitude=20.0, frequency=0.5)
     # the nodes' AFSMC runs Eq. 21 on W(s_k-1) (afsmc.update_weights: previous)
     name = "afsmc_prev" if mode == "afsmc" else mode
-    rig = load_preset("paper")
-    result = simulate(build_controller(name, rig, latency_s), RigModel(rig, seed=0), traj,
-                      duration, latency=latency_s)
+    model = identified_model("paper") if uses_identified_model(name) else {}
+    result = simulate(build_controller(name, **model), RigModel(load_preset("paper"), seed=0),
+                      traj, duration, latency=latency_s)
     assert not result.diverged, result.divergence_reason
     return _p95(result.t, result.e)
 

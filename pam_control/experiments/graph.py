@@ -36,7 +36,8 @@ def run_config(spec: RunSpec, layout: str, executor: str) -> RunConfig:
     """
     kind = spec.scenario.kind
     mode, fixed = offline.OFFLINE_VARIANTS.get(spec.controller, (spec.controller, {}))
-    rig = offline.build_rig(spec).params
+    model = (offline.identified_model(spec.preset)
+             if offline.uses_identified_model(spec.controller) else {})
     return RunConfig(
         layout=layout, duration=spec.duration, mode=mode, trajectory=kind,
         frequency=spec.scenario.frequency,
@@ -45,8 +46,8 @@ def run_config(spec: RunSpec, layout: str, executor: str) -> RunConfig:
         out="", plot=False, quiet=True,
         set_params={"fake_hardware": {"seed": int(spec.seed)},
                     # the same law as the offline run (Eq. 21 as printed for "afsmc"), with
-                    # the rig's regulator timing for the modes that model it
-                    "afsmc_controller": {**fixed, **offline.rig_timing(rig, spec.latency)}})
+                    # the identified model for the modes that model the rig
+                    "afsmc_controller": {**fixed, **model}})
 
 
 def run_spec(spec: RunSpec, layout: str | None = None, executor: str | None = None

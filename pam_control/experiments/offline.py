@@ -61,19 +61,42 @@ def controller_names() -> tuple[str, ...]:
     return (*OFFLINE_VARIANTS, *(m for m in REGISTRY.names if m not in OFFLINE_VARIANTS))
 
 
-def rig_timing(params: Any, latency: float = 0.0) -> dict[str, float]:
-    """Return the timing identification gives: ``model.dead_time``, ``model.lag_tau`` [s].
+_IDENTIFIED: dict[str, dict[str, Any]] = {}
 
-    Offline the rig's true regulator dead time plus the loop's sample-to-valve ``latency``,
-    and its regulator lag, stand in for the identified values (the identify tool measures both
-    through the graph, latency included; ``msg_docs/identify.md``).
+
+def identified_model(preset: str) -> dict[str, Any]:
+    """Return the identify tool's parameters for rig preset ``preset`` (cached per process).
+
+    ``model.a``, ``model.b``, ``model.dead_time`` (latency included), ``model.lag_tau``, as
+    ``identify --offline --preset <preset>`` writes them (default experiment, rig seed 0): the
+    modes that model the rig run on what a rig owner would identify, never on the preset's
+    true values or on Table 1.
+
+    Raises
+    ------
+    RuntimeError
+        If the identification is rejected (the report of ``identify --offline`` says why).
     """
-    return {"model.dead_time": float(getattr(params, "valve_dead_time", 0.0)) + latency,
-            "model.lag_tau": float(getattr(params, "valve_tau", 0.0))}
+    if preset not in _IDENTIFIED:
+        from pam_control.identify.offline import identify_rig
+
+        model = identify_rig(_default_loader(preset))
+        if model is None:
+            raise RuntimeError(f"identification of preset {preset!r} was rejected: run "
+                               f"'identify --offline --preset {preset}' for the report")
+        _IDENTIFIED[preset] = model
+    return dict(_IDENTIFIED[preset])
 
 
-def build_controller(name: str, rig_params: Any = None, latency: float = 0.0,
-                     **overrides: Any) -> Any:
+def uses_identified_model(name: str) -> bool:
+    """Whether controller ``name`` models the rig's timing (it runs on the identified file)."""
+    from pam_control.core.registry import REGISTRY
+
+    mode = OFFLINE_VARIANTS.get(name, (name, {}))[0]
+    return "model.dead_time" in REGISTRY[mode].uses
+
+
+def build_controller(name: str, **overrides: Any) -> Any:
     """Build a controller from the registry, with the Table 2 gains (the defaults).
 
     Parameters
@@ -81,12 +104,9 @@ def build_controller(name: str, rig_params: Any = None, latency: float = 0.0,
     name : str
         A registry mode (:mod:`pam_control.core.registry`) or a variant of
         :data:`OFFLINE_VARIANTS`.
-    rig_params : RigParams, optional
-        The rig; its regulator timing configures the modes that model it (:func:`rig_timing`).
-    latency : float
-        Sample-to-valve latency of the loop [s], part of the identified dead time.
     **overrides
-        Parameter values by name (``afsmc.phi``, ``model.a``, ...).
+        Parameter values by name (``afsmc.phi``, ``model.a``, ...; for the modes that model
+        the rig, :func:`identified_model`).
 
     Returns
     -------
@@ -104,8 +124,7 @@ def build_controller(name: str, rig_params: Any = None, latency: float = 0.0,
         raise ValueError(f"controller: unknown {name!r} (allowed: "
                          f"{', '.join(controller_names())})")
     mode, fixed = OFFLINE_VARIANTS.get(name, (name, {}))
-    timing = rig_timing(rig_params, latency) if rig_params is not None else {}
-    return REGISTRY[mode].build({**default_values(), **fixed, **timing, **overrides})
+    return REGISTRY[mode].build({**default_values(), **fixed, **overrides})
 
 
 def build_rig(spec: RunSpec, preset_loader: PresetLoader | None = None) -> Any:
@@ -235,7 +254,8 @@ def run_spec(
         Metrics, load-step figures and (optionally) the signals.
     """
     rig = build_rig(spec, preset_loader)
-    controller = build_controller(spec.controller, rig.params, spec.latency)
+    model = identified_model(spec.preset) if uses_identified_model(spec.controller) else {}
+    controller = build_controller(spec.controller, **model)
     traj = spec.scenario.trajectory(spec.amplitude)
     load_step = None
     if spec.load_step_time is not None:

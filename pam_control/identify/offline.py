@@ -8,9 +8,11 @@ for designing an experiment before running it on a rig, and for the documentatio
 
 from __future__ import annotations
 
+from typing import Any
+
 from pam_control.core.units import DEG_PER_RAD, P0_PA, PA_PER_KPA
 from pam_control.identify.analysis import Dataset, make_dataset
-from pam_control.identify.design import EXCITE, Experiment
+from pam_control.identify.design import ABORTED, EXCITE, Experiment
 from pam_control.rig.physics import RigModel, counts_to_degrees
 
 
@@ -84,3 +86,27 @@ def quantum_deg(model: RigModel) -> float:
 
 
 __all__ = ["EXCITE", "dataset_of", "quantum_deg", "run_experiment"]
+
+
+def identify_rig(params: Any, seed: int = 0, latency: float = 3e-4) -> dict[str, Any] | None:
+    """Identify a rig model offline with the default experiment; the controller's parameters.
+
+    The same experiment and analysis as ``identify --offline`` (default parameters), on a
+    ``RigModel(params, seed)``: returns ``{"model.a", "model.b", "model.dead_time",
+    "model.lag_tau"}`` as the identify tool would write them, or None if the experiment or
+    the model was rejected.
+    """
+    from pam_control.identify.analysis import identify
+    from pam_control.identify.params import analysis_config, experiment_config, offline_parameters
+    from pam_control.identify.report import controller_parameters
+
+    values = offline_parameters([])
+    model = RigModel(params, seed=seed)
+    pressures: list[tuple[float, float]] = []
+    exp = run_experiment(Experiment(experiment_config(values)), model, latency=latency,
+                         pressures=pressures)
+    if exp.phase == ABORTED:
+        return None
+    quantum = quantum_deg(model)
+    result = identify(dataset_of(exp, quantum, pressures), analysis_config(values, quantum))
+    return controller_parameters(result) if result.ok else None

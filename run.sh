@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # pam_control developer entry point.
 #
-#   ./run.sh demo  [bringup args]     the whole graph on the fake rig (AFSMC, mixed sine, 20 s)
-#   ./run.sh test  [pytest args]      the test suite
+#   ./run.sh demo  [bringup args]     the whole graph on the fake rig (rig-matched AFSMC, mixed sine, 20 s)
+#   ./run.sh test  [pytest args]      the test suite (or: ./run.sh test test/test_x.py [-k ...])
 #   ./run.sh experiments [args]       the paper's experiments (offline by default)
 #   ./run.sh identify [args]          identify the joint through the graph (--fake-rig --preset X)
 #   ./run.sh bench <name> [args]      a benchmark from benchmarks/ (e.g. latency, controller_step)
@@ -76,7 +76,10 @@ cmd="${1:-}"
 cd "$here"
 case "$cmd" in
   demo) own_domain; exec "$py" -m pam_control.bringup "$@" ;;
-  test) exec "$py" -m pytest test "$@" ;;
+  test)
+    # the whole suite, unless the first argument names test files or directories
+    if [ $# -gt 0 ] && [ "${1#-}" = "$1" ] && [ -e "$1" ]; then exec "$py" -m pytest "$@"; fi
+    exec "$py" -m pytest test "$@" ;;
   experiments) own_domain; exec "$py" -m pam_control.experiments.cli "$@" ;;
   identify) own_domain; exec "$py" -m pam_control.nodes.identify "$@" ;;
   bench)

@@ -44,6 +44,10 @@ def _stamp_ns(msg: Any) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
+NODE_NAME = "identify"
+"""The node's name: with ``--fake-rig`` also the valves' ``command_owner``."""
+
+
 class Identify(Node):
     """Runs one identification experiment on the graph; see the module docstring.
 
@@ -53,7 +57,7 @@ class Identify(Node):
     """
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("identify", **kwargs)
+        super().__init__(NODE_NAME, **kwargs)
         self._params = ParameterTable(self, PARAMS, cross_check)
         self.session = Session(self._params.values, time.monotonic())
         self.experiment = self.session.experiment
@@ -147,11 +151,12 @@ def fake_rig_nodes(context: Any, preset: str, seed: int, channel: str,
 
     Their ROS arguments are the graph launcher's (:meth:`RunConfig.ros_args
     <pam_control.launcher.config.RunConfig.ros_args>`: config files, joint description, CAN
-    bus), with the drivers autostarted, the rig's ``seed`` and its ``~/true_state`` off.
+    bus), with the drivers autostarted, the rig's ``seed`` and its ``~/true_state`` off, and
+    this node as the valves' one owner (the launcher names the controller).
     """
     cfg = RunConfig(preset=preset, namespace=namespace or "/", can_channel=channel,
                     set_params={"fake_hardware": {"seed": seed, "true_state_period": 0.0},
-                                "valve_driver": {"autostart": True},
+                                "valve_driver": {"autostart": True, "command_owner": NODE_NAME},
                                 "angle_sensor": {"autostart": True}})
     nodes: list[Any] = []
     try:

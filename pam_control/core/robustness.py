@@ -283,10 +283,15 @@ def robustness_report(a: Sequence[float], b: Sequence[float], dead_time: float,
     else:
         advice = ("Neither setting is stable over the whole uncertainty grid: check the "
                   "identification (validation fit, dead time) before running on the rig.")
+    caveat = ("This check is linear: friction, backlash and the adaptive part are not in it. "
+              "Offline on the `realistic` and `slow` rigs the defaults diverged when the model's "
+              "gain was 0.6 times the true one, the robust settings did not "
+              "(`test/test_rig_matched_robustness.py`): if the identified gain is uncertain "
+              "by that much, start with the robust settings.")
     return "\n".join([
         "Linearised closed loop (saturation off, adaptive part off) of the identified plant with"
         " the identified dead time and lag, over dead time ± 1 sample, lag × 0.5–1.5, gain "
         "0.6–1.4, unloaded and with the 5 kg load (inertia ratio "
         f"{LOAD_INERTIA_RATIO:.2f}). Spectral radius < 1 is stable.", "",
         "| law | verdict | radius (nominal) | radius (worst) | gain margin | delay margin "
-        "[samples] |", "|---|---|---|---|---|---|", *rows, "", advice, ""])
+        "[samples] |", "|---|---|---|---|---|---|", *rows, "", advice, "", caveat, ""])

@@ -166,7 +166,7 @@ class PamJoint:
 
     def mark(self) -> None:
         """Begin the measured window."""
-        self.valve.reset_latency()
+        self.lat0 = self.valve.latency_count()
         self.c0 = dict(self.controller.counters)
         self.t0 = self.graph.node.get_clock().now().nanoseconds * 1e-9
 
@@ -174,7 +174,7 @@ class PamJoint:
         """End the measured window."""
         self.t1 = self.graph.node.get_clock().now().nanoseconds * 1e-9
         self.c1 = dict(self.controller.counters)
-        self.lat = self.valve.latency_samples_ns()
+        self.lat = self.valve.latency_samples_ns(since=self.lat0)
         self.at_end = self._stop_count()
 
     def collect(self) -> dict[str, Any]:

@@ -293,9 +293,18 @@ class ValveDriver(ReleasingLifecycleNode):
         super().destroy_node()
 
     # --- statistics and diagnostics -----------------------------------------------------------
-    def latency_samples_ns(self) -> Any:
-        """Command stamp -> RPDO written latencies [ns], oldest first (last latency_window)."""
-        return self._core.latency.values()
+    def latency_samples_ns(self, since: int = 0) -> Any:
+        """Command stamp -> RPDO written latencies [ns], oldest first (last latency_window).
+
+        ``since``: only those recorded after :meth:`latency_count` returned ``since``.
+        """
+        values = self._core.latency.values()
+        new = self._core.latency.n - since
+        return values[len(values) - min(new, len(values)):] if since else values
+
+    def latency_count(self) -> int:
+        """Latencies recorded so far (a mark for :meth:`latency_samples_ns`)."""
+        return self._core.latency.n
 
     def latency_stats(self) -> dict[str, float]:
         """``p50``, ``p99``, ``max``, ``mean`` [s] and ``n`` of :meth:`latency_samples_ns`."""

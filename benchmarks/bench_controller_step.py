@@ -16,9 +16,11 @@ from collections.abc import Callable
 import numpy as np
 
 from pam_control.core.arx import ArxPlant
-from pam_control.core.controllers import JointController, PidController, make_afsmc, make_smc
+from pam_control.core.controllers import PidController, make_afsmc, make_smc
 from pam_control.core.fuzzy import FuzzySystem, paper_weights
+from pam_control.core.registry import build_joint_controller
 from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
+from pam_control.core.supervisor import ArrayReference, ControlLoop, SupervisorConfig
 
 TARGET_US = 20.0
 TARGET_RH_US = 250.0
@@ -28,6 +30,24 @@ TARGET_RH_US = 250.0
 def reference(n: int) -> list[float]:
     t = np.arange(n + 1) * 0.005
     return list(20.0 * np.sin(2 * math.pi * 0.5 * t) + 12.8 * np.sin(math.pi * 0.5 * t))
+
+
+def time_loop(mode: str, n: int, warmup: int = 2000) -> list[int]:
+    """Cost of one supervised sample: ControlLoop.step (bookkeeping, checks, the law)."""
+    ref = reference(n + warmup)
+    loop = ControlLoop(build_joint_controller(mode), SupervisorConfig(), ArrayReference(
+        ref, 0, 5_000_000))
+    plant = ArxPlant()
+    clock = time.perf_counter_ns
+    samples: list[int] = []
+    for k in range(n + warmup):
+        t0 = clock()
+        u = loop.step(k * 5_000_000, plant.y).u
+        t1 = clock()
+        if k >= warmup:
+            samples.append(t1 - t0)
+        plant.step(u, 0.2)
+    return samples
 
 
 def time_controller(ctrl, n: int, warmup: int = 2000) -> list[int]:
@@ -74,14 +94,18 @@ def main(n: int = 200_000) -> None:
         ("AFSMC (lagged W)", make_afsmc(update_weights="previous")),
         ("SMC", make_smc()),
         ("PID", PidController(kp=2.0, ki=20.0, kd=0.06, derivative_tau=0.01)),
-        ("JointController(afsmc)", JointController("afsmc")),
+        ("JointController(afsmc)", build_joint_controller("afsmc")),
+        ("JointController(rh_afsmc)", build_joint_controller("rh_afsmc")),
         ("RH-AFSMC (paper timing)", make_rh_afsmc()),
         ("RH-SMC (paper timing)", make_rh_smc()),
         ("RH-AFSMC (40 ms + 80 ms)", make_rh_afsmc(dead_time=0.040, lag_tau=0.080)),
         ("RH-AFSMC (no filter)", make_rh_afsmc(meas_noise=0.0)),
     ]
-    for name, ctrl in rows:
-        med, p99 = stats_us(time_controller(ctrl, n))
+    timings = [(name, time_controller(ctrl, n)) for name, ctrl in rows]
+    timings += [(f"ControlLoop({m})" if m != "rh_afsmc" else "RH ControlLoop(rh_afsmc)",
+                 time_loop(m, n)) for m in ("afsmc", "rh_afsmc")]
+    for name, samples in timings:
+        med, p99 = stats_us(samples)
         target = TARGET_RH_US if name.startswith("RH") else TARGET_US
         flag = "ok" if med <= target else "ABOVE TARGET"
         print(

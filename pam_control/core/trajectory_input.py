@@ -1,7 +1,7 @@
 r"""A planner's trajectory as the joint_trajectory_controller takes it: checks, start, outcome.
 
-Pure Python (no rclpy): the reference generator decodes a ``trajectory_msgs/JointTrajectory``
-into plain lists and uses this module for everything else, the way the
+Pure Python (no rclpy): :func:`decode_points` turns a ``trajectory_msgs/JointTrajectory``
+into plain lists and the rest of this module does everything else, the way the
 joint_trajectory_controller keeps its checks in ``tolerances.hpp``.
 
 Units are the caller's (one unit for positions, that unit per second for velocities, seconds
@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from pam_control.core.reference_window import HermiteTrajectory
+from pam_control.core.units import DEG_PER_RAD
 
 __all__ = [
     "EXECUTING",
@@ -61,6 +62,7 @@ __all__ = [
     "Tolerances",
     "TrajectoryMonitor",
     "check_points",
+    "decode_points",
     "pchip_slopes",
     "plan_from_current",
 ]
@@ -199,6 +201,37 @@ class ReferenceLimits:
         pos = np.asarray(traj.position(t), dtype=float) * np.ones_like(t)
         vel = np.asarray(traj.velocity(t), dtype=float) * np.ones_like(t)
         return self.check_samples(t, pos, vel, range_from)
+
+
+def decode_points(msg: Any, joint_name: str
+                  ) -> tuple[list[float], list[float], list[float] | None]:
+    """Decode a planner's ``trajectory`` into (times [s], positions [deg], velocities | None).
+
+    ``msg`` is a ``trajectory_msgs/JointTrajectory`` [rad] (or anything with its fields).
+    ``joint_names`` must contain ``joint_name`` (or be empty: the first column is used).
+    Velocities are used only when every point has them.
+
+    Raises
+    ------
+    TrajectoryRejected
+        Wrong joint (``INVALID_JOINTS``), points lacking the joint's column.
+    """
+    names = list(msg.joint_names)
+    if joint_name in names:
+        idx = names.index(joint_name)
+    elif not names:
+        idx = 0
+    else:
+        raise TrajectoryRejected(f"trajectory is for joints {names}, not {joint_name!r}",
+                                 INVALID_JOINTS)
+    try:
+        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
+        pos = [p.positions[idx] * DEG_PER_RAD for p in msg.points]
+        has_vel = bool(msg.points) and all(len(p.velocities) > idx for p in msg.points)
+        vel = [p.velocities[idx] * DEG_PER_RAD for p in msg.points] if has_vel else None
+    except IndexError:
+        raise TrajectoryRejected(f"trajectory points lack joint index {idx}") from None
+    return times, pos, vel
 
 
 def check_points(times: Sequence[float], positions: Sequence[float],

@@ -1,0 +1,79 @@
+"""Regression record of the receding-horizon law: 500 steps on a fixed input sequence.
+
+The numbers were computed with the law *before* ``RecedingHorizonSMC.__init__`` and ``step``
+were split into helper methods (issue 11); the split must not change a single operation, so
+the sums agree to rounding (1e-12 relative; bit-identical on the machine that recorded them).
+The sequence exercises the filter, the adaptation (both weightings), dead time and lag, both
+disturbance models, saturation and the freeze, a hand-over (bumpless bias) and a resync.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
+
+T = 0.005
+CONFIGS = {
+    "rh_afsmc": (make_rh_afsmc, {}),
+    "rh_smc": (make_rh_smc, {}),
+    "rh_afsmc_delay_lag_equation": (make_rh_afsmc, {
+        "dead_time": 0.01, "lag_tau": 0.02, "disturbance": "equation",
+        "update_weights": "current", "estimate_weights": "previous"}),
+    "rh_smc_nofilter_delay": (make_rh_smc, {
+        "meas_noise": 0.0, "dead_time": 0.015, "horizon": 5, "moves": 3}),
+}
+# name: (sum u, sum |u|, sum s, sum of sum(D), sum bias [after each step], saturated steps)
+RECORD = {
+    "rh_afsmc": (63885.689912092836, 63886.98654950718, -465.66648550547995,
+                 -7.448533593931005, -1445.6366004740294, 130),
+    "rh_smc": (56910.5488565895, 56912.409215808315, -405.00910709918315, 0.0,
+               -918.8163854779333, 41),
+    "rh_afsmc_delay_lag_equation": (5926.9858507452045, 34082.71399277624,
+                                    -194.81020271570557, 77.20067319838314,
+                                    -78.54430877374095, 42),
+    "rh_smc_nofilter_delay": (7082.582450472039, 75713.38066368125, -179.4642903085246, 0.0,
+                              -578.7481788366173, 242),
+}
+
+
+def ref(k: int) -> float:
+    """The paper's mixed sine [deg] at sample k."""
+    return 20.0 * math.sin(2 * math.pi * 0.5 * k * T) + 12.8 * math.sin(math.pi * 0.5 * k * T)
+
+
+def meas(k: int) -> float:
+    """A lagging, noisy 'measurement' with a 15 deg disturbance pulse (drives saturation)."""
+    return 0.9 * ref(k - 3) + 0.2 * math.sin(1.3 * k) + (15.0 if 300 <= k < 340 else 0.0)
+
+
+def run(name: str) -> tuple[float, float, float, float, float, int]:
+    make, kw = CONFIGS[name]
+    law = make(**kw)
+    us: list[float] = []
+    s_sum = d_sum = bias_sum = 0.0
+    saturated = 0
+    for k in range(500):
+        if k == 200:
+            law.handover([meas(k - 1 - j) for j in range(6)], ref(k - 1) - meas(k - 1),
+                         us[-1:-8:-1])
+        if k == 420:
+            law.resync(meas(k - 1) + 0.01, ref(k - 1) - meas(k - 1) - 0.01)
+        u = law.step(meas(k), ref(k), ref(k + 1))
+        us.append(u)
+        s_sum += law.s
+        d_sum += float(law.D.sum())
+        bias_sum += law.bias
+        saturated += law.u_unsaturated != u
+    return sum(us), sum(abs(u) for u in us), s_sum, d_sum, bias_sum, saturated
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_500_steps_match_the_record(name: str) -> None:
+    got = run(name)
+    want = RECORD[name]
+    assert got[5] == want[5]
+    for g, w in zip(got[:5], want[:5], strict=True):
+        assert g == pytest.approx(w, rel=1e-12, abs=1e-12)

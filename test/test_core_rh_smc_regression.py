@@ -40,12 +40,12 @@ RECORD = {
 
 
 def ref(k: int) -> float:
-    """The paper's mixed sine [deg] at sample k."""
+    """Return the paper's mixed sine [deg] at sample k."""
     return 20.0 * math.sin(2 * math.pi * 0.5 * k * T) + 12.8 * math.sin(math.pi * 0.5 * k * T)
 
 
 def meas(k: int) -> float:
-    """A lagging, noisy 'measurement' with a 15 deg disturbance pulse (drives saturation)."""
+    """Return a lagging, noisy "measurement" with a 15 deg pulse (drives saturation)."""
     return 0.9 * ref(k - 3) + 0.2 * math.sin(1.3 * k) + (15.0 if 300 <= k < 340 else 0.0)
 
 

@@ -348,6 +348,27 @@ class RecedingHorizonSMC:
         estimate_weights: str = "current",
         leak: float = DEFAULT_LEAK,
     ) -> None:
+        self._set_options(leak, dt, estimate_weights, disturbance, adaptive,
+                          freeze_on_saturation, update_weights)
+        self._set_model(a, b)
+        self._set_gains(dt, dead_time, lag_tau, k_sw, alpha, phi, horizon, moves, move_penalty,
+                        d_bound)
+        self._set_filter(meas_noise, process_noise, disturbance_noise)
+        self._set_limits(u_min, u_max, bumpless_tau)
+        self._set_fuzzy(fuzzy, d0)
+        self._tm = _timing(self._dead_time, self._lag_tau, self._dt)
+        # Adaptation rate per sample of loop delay: h = 1 + d + tau_v/T (1 in the paper's loop).
+        self._loop_delay = 1.0 + self._tm.d + self._lag_tau / self._dt
+        self._phi_eff = self._phi / self._loop_delay
+        self._c = 1.0 / (1.0 + self._k_sw)
+        self._gain, self._bias_den = self._design()
+        self._kf = self._kalman() if self._filter else ()
+        self.reset()
+
+    # ------------------------------------------------------------ validation
+    def _set_options(self, leak: float, dt: float, estimate_weights: str, disturbance: str,
+                     adaptive: bool, freeze_on_saturation: bool, update_weights: str) -> None:
+        """Check and store the leakage and the law's switches (``__init__`` parameters)."""
         self._leak = _INFO["leak"].check(leak)
         if not self._leak * as_finite("dt", dt) < 1.0:
             raise ValueError(f"leak must be < 1/dt, got {self._leak!r} 1/s")
@@ -372,11 +393,19 @@ class RecedingHorizonSMC:
         self._freeze = bool(freeze_on_saturation)
         self._lagged = update_weights == "previous"
         self._update_weights = update_weights
+
+    def _set_model(self, a: Sequence[float], b: Sequence[float]) -> None:
+        """Check and store the ARX model (Eq. 9); ``b[0]`` must be non-zero."""
         self._model = ArxModel(a, b)
         self._a = self._model.a
         self._b = self._model.b
         if self._b[0] == 0.0:
             raise ValueError("b[0] (b1) must be non-zero (allowed: b1 != 0), got 0.0")
+
+    def _set_gains(self, dt: float, dead_time: float, lag_tau: float, k_sw: float, alpha: float,
+                   phi: float, horizon: int, moves: int, move_penalty: float, d_bound: float
+                   ) -> None:
+        """Check and store timing, the law's gains, the horizon and the consequents' bound."""
         self._dt = _INFO["dt"].check(dt)
         self._dead_time = _INFO["dead_time"].check(dead_time)
         self._lag_tau = _INFO["lag_tau"].check(lag_tau)
@@ -393,6 +422,10 @@ class RecedingHorizonSMC:
             raise ValueError(f"moves must be <= horizon ({self._h}), got {self._mv}")
         self._rho = _INFO["move_penalty"].check(move_penalty)
         self._d_bound = _INFO["d_bound"].check(d_bound)
+
+    def _set_filter(self, meas_noise: float, process_noise: float, disturbance_noise: float
+                    ) -> None:
+        """Check and store the Kalman filter's noise levels (``meas_noise = 0``: no filter)."""
         self._sn = _INFO["meas_noise"].check(meas_noise)
         self._sw = _INFO["process_noise"].check(process_noise)
         self._sd = _INFO["disturbance_noise"].check(disturbance_noise)
@@ -405,6 +438,9 @@ class RecedingHorizonSMC:
                 "meas_noise > 0 (Kalman filter) needs len(b) <= len(a) and a[-1] != 0 "
                 f"(got a={self._a}, b={self._b}); set meas_noise=0"
             )
+
+    def _set_limits(self, u_min: float, u_max: float, bumpless_tau: float) -> None:
+        """Check and store the command limits [kPa] and the hand-over bias decay."""
         lo = _INFO["u_min"].check(u_min)
         hi = _INFO["u_max"].check(u_max)
         if not lo < hi:
@@ -414,6 +450,9 @@ class RecedingHorizonSMC:
         self._u_min, self._u_max = lo, hi
         self._bumpless_tau = _INFO["bumpless_tau"].check(bumpless_tau)
         self._bias_decay = math.exp(-self._dt / self._bumpless_tau)
+
+    def _set_fuzzy(self, fuzzy: FuzzySystem | None, d0: Sequence[float] | None) -> None:
+        """Check and store the fuzzy system and the initial consequents (boxed by the bound)."""
         if fuzzy is not None and not isinstance(fuzzy, FuzzySystem):
             raise ValueError(f"fuzzy must be a FuzzySystem or None, got {fuzzy!r}")
         self._fuzzy = fuzzy if fuzzy is not None else FuzzySystem()
@@ -421,14 +460,6 @@ class RecedingHorizonSMC:
         self._d0 = [0.0] * nr if d0 is None else list(as_finite_vector("d0", d0, length=nr))
         self._d0 = [min(max(x, -self._d_bound), self._d_bound) for x in self._d0]
         self._weights = self._fuzzy.weights_list
-        self._tm = _timing(self._dead_time, self._lag_tau, self._dt)
-        # Adaptation rate per sample of loop delay: h = 1 + d + tau_v/T (1 in the paper's loop).
-        self._loop_delay = 1.0 + self._tm.d + self._lag_tau / self._dt
-        self._phi_eff = self._phi / self._loop_delay
-        self._c = 1.0 / (1.0 + self._k_sw)
-        self._gain, self._bias_den = self._design()
-        self._kf = self._kalman() if self._filter else ()
-        self.reset()
 
     # ---------------------------------------------------------------- design
     def _design(self) -> tuple[tuple[float, ...], float]:
@@ -663,96 +694,34 @@ class RecedingHorizonSMC:
         """
         if not (math.isfinite(y) and math.isfinite(y_ref_now) and math.isfinite(y_ref_next)):
             _check_inputs(y, y_ref_now, y_ref_next)
-        a, b, tm = self._a, self._b, self._tm
-        n, d, h = len(a), tm.d, self._h
-        alpha, c = self._alpha, self._c
         if self._started:
             yh = self._yh
             e_prev = self._e_prev
         else:
-            yh = [y] * n
+            yh = [y] * len(self._a)
             e_prev = 0.0
         # 1. observer (steady-state Kalman filter, observer-canonical state of Eq. 9)
-        if not self._filter:
-            y_f = y
-            ys = [y, *yh[: n - 1]]
-            xh = None
-            d_dist = 0.0
-        else:
-            xh, ys, d_dist = self._observe(y)
-            y_f = ys[0]
+        y_f, ys, xh, d_dist = self._estimate(y, yh)
         # 2. surface, adaptation, estimate
         e = y_ref_now - y_f
-        s = e + alpha * e_prev
-        if self._adaptive:
-            w = self._weights(s)
-            if self._freeze and (
-                (s > 0.0 and self._u_unsat > self._u) or (s < 0.0 and self._u_unsat < self._u)
-            ):
-                d_new = self._d
-            else:
-                wu = self._w_prev if self._lagged else w
-                if wu is None:
-                    d_new = self._d
-                else:
-                    k = self._phi_eff * s
-                    bound = self._d_bound
-                    d_new = [
-                        min(max(self._keep * di - k * wi, -bound), bound)
-                        for di, wi in zip(self._d, wu, strict=True)
-                    ]
-            p_hat = 0.0
-            for di, wi in zip(d_new, w, strict=True):
-                p_hat += di * wi
-        else:
-            w = None
-            d_new = self._d
-            p_hat = 0.0
+        s = e + self._alpha * e_prev
+        w, d_new, p_hat = self._adapt(s)
         bias = self._bias
-        # 3. free response of the sliding variable
-        u_hold = self._uh[0]
-        if self._output_dist:
-            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, d_dist, d + h)
-            p_tot = p_hat + bias
-            pred = [x + p_tot for x in pred]
-        else:
-            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold,
-                                   d_dist + p_hat + bias, d + h)
-        dr = y_ref_next - y_ref_now
-        # s0_{k+j}, j = d .. d+h
-        if d == 0:
-            s_d = s
-            e_last = e
-        else:
-            e_dm1 = (y_ref_now + (d - 1) * dr) - (pred[d - 2] if d >= 2 else y_f)
-            e_last = (y_ref_now + d * dr) - pred[d - 1]
-            s_d = e_last + alpha * e_dm1
-        du = 0.0
-        ci = 1.0
-        gain = self._gain
-        for i in range(h):
-            j = d + 1 + i
-            e_j = (y_ref_now + j * dr) - pred[j - 1]
-            ci *= c
-            du += gain[i] * (e_j + alpha * e_last - ci * s_d)
-            e_last = e_j
+        # 3. free response of the sliding variable; 4. the first move
+        pred = self._free_response(ys, d_dist, p_hat, bias)
+        du = self._move(pred, y_f, e, s, y_ref_now, y_ref_next - y_ref_now)
         if self._match_pending and self._bias_den != 0.0:
             bias -= du / self._bias_den
             du = 0.0
-        u_raw = u_hold + du
+        u_raw = self._uh[0] + du
         if not math.isfinite(u_raw):
             raise NonFiniteMeasurementError(
                 f"command is not finite (u = {u_raw!r}) for y={y!r}, "
                 f"y_ref_now={y_ref_now!r}, y_ref_next={y_ref_next!r}"
             )
         u = self._u_max if u_raw > self._u_max else (self._u_min if u_raw < self._u_min else u_raw)
-        # effective input v_k of the applied command
-        ua = u if d == 0 else self._uh[d - 1]
-        if tm.lag:
-            v = tm.lam * self._vh[0] + tm.g * (ua + self._uh[d])
-        else:
-            v = ua
-        # 4. commit
+        v = self._effective_input(u)
+        # commit (nothing above changed the state)
         self._started = True
         self._match_pending = False
         self._yh = [y_f, *yh[:-1]]
@@ -775,6 +744,83 @@ class RecedingHorizonSMC:
         self._u_unsat = u_raw
         self._u = u
         return u
+
+    def _estimate(self, y: float, yh: list[float]
+                  ) -> tuple[float, list[float], list[float] | None, float]:
+        """Step 1: (filtered y_k, output history, posterior state or None, disturbance)."""
+        if not self._filter:
+            return y, [y, *yh[: len(self._a) - 1]], None, 0.0
+        xh, ys, d_dist = self._observe(y)
+        return ys[0], ys, xh, d_dist
+
+    def _adapt(self, s: float) -> tuple[list[float] | None, list[float], float]:
+        r"""Step 2: weights :math:`W(s_k)` (None for RH-SMC), :math:`D_k`, :math:`\hat p_k`."""
+        if not self._adaptive:
+            return None, self._d, 0.0
+        w = self._weights(s)
+        if self._freeze and (
+            (s > 0.0 and self._u_unsat > self._u) or (s < 0.0 and self._u_unsat < self._u)
+        ):
+            d_new = self._d
+        else:
+            wu = self._w_prev if self._lagged else w
+            if wu is None:
+                d_new = self._d
+            else:
+                k = self._phi_eff * s
+                bound = self._d_bound
+                d_new = [
+                    min(max(self._keep * di - k * wi, -bound), bound)
+                    for di, wi in zip(self._d, wu, strict=True)
+                ]
+        p_hat = 0.0
+        for di, wi in zip(d_new, w, strict=True):
+            p_hat += di * wi
+        return w, d_new, p_hat
+
+    def _free_response(self, ys: list[float], d_dist: float, p_hat: float, bias: float
+                       ) -> list[float]:
+        """Step 3: predicted outputs y_{k+1..k+d+H} [deg] with the commands held at u_{k-1}."""
+        a, b, tm = self._a, self._b, self._tm
+        steps = tm.d + self._h
+        u_hold = self._uh[0]
+        if self._output_dist:
+            pred = predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold, d_dist, steps)
+            p_tot = p_hat + bias
+            return [x + p_tot for x in pred]
+        return predict_outputs(a, b, tm, ys, self._vh, self._uh, u_hold,
+                               d_dist + p_hat + bias, steps)
+
+    def _move(self, pred: list[float], y_f: float, e: float, s: float, y_ref_now: float,
+              dr: float) -> float:
+        r"""Step 4: the first move :math:`K^T(\hat s^0 - c\,\hat s^0_{k+d})` [kPa]."""
+        d, alpha, c = self._tm.d, self._alpha, self._c
+        # s0_{k+j}, j = d .. d+h
+        if d == 0:
+            s_d = s
+            e_last = e
+        else:
+            e_dm1 = (y_ref_now + (d - 1) * dr) - (pred[d - 2] if d >= 2 else y_f)
+            e_last = (y_ref_now + d * dr) - pred[d - 1]
+            s_d = e_last + alpha * e_dm1
+        du = 0.0
+        ci = 1.0
+        gain = self._gain
+        for i in range(self._h):
+            j = d + 1 + i
+            e_j = (y_ref_now + j * dr) - pred[j - 1]
+            ci *= c
+            du += gain[i] * (e_j + alpha * e_last - ci * s_d)
+            e_last = e_j
+        return du
+
+    def _effective_input(self, u: float) -> float:
+        """Effective input v_k of the applied command (dead time, regulator lag) [kPa]."""
+        tm, d = self._tm, self._tm.d
+        ua = u if d == 0 else self._uh[d - 1]
+        if tm.lag:
+            return tm.lam * self._vh[0] + tm.g * (ua + self._uh[d])
+        return ua
 
     # ------------------------------------------------------------ read-only
     @property

@@ -89,9 +89,9 @@ def write_parameter_file(result: IdentificationResult, path: str | os.PathLike[s
 def robustness_section(a: Any, b: Any, dead_time: float, lag_tau: float) -> str | None:
     """Return the optional robustness margins of the rig-matched law for the identified model.
 
-    HOOK (branch ``law``): if ``pam_control.core.robustness.robustness_report(a, b,
-    dead_time, lag_tau) -> str`` (Markdown) exists, its text is added to the report; until
-    then the import fails and the report says the section is not available.
+    The Markdown of :func:`pam_control.core.robustness.robustness_report` (a, b [deg, kPa],
+    dead time and lag [s]); ``None`` if that module cannot be imported (the report then says
+    the section is not available).
     """
     try:
         from pam_control.core.robustness import robustness_report  # type: ignore[import-not-found]
@@ -111,7 +111,7 @@ def _c(z: complex) -> str:
 def report_markdown(result: IdentificationResult, *, title: str = "Identification",
                     context: dict[str, Any] | None = None, figures: bool = True) -> str:
     """Markdown report: verdict, experiment, both models, checks, the file written."""
-    ds = result.dataset
+    s = result.structured
     lines = [f"# {title}", ""]
     verdict = "**OK**: parameter file written" if result.ok else (
         "**REJECTED**: no parameter file written")
@@ -120,19 +120,7 @@ def report_markdown(result: IdentificationResult, *, title: str = "Identificatio
         lines.append(f"* problem: {prob}")
     for warn in result.warnings:
         lines.append(f"* warning: {warn}")
-    lines += ["", "## Experiment", "", "| item | value |", "|---|---|"]
-    for key, value in (context or {}).items():
-        lines.append(f"| {key} | {value} |")
-    lines += [
-        f"| samples analysed | {ds.n} ({ds.n * (ds.t[1] - ds.t[0]) if ds.n > 1 else 0:.1f} s), "
-        f"{ds.missing} missing (interpolated) |",
-        f"| estimation / validation | {result.n_estimation} / {ds.n - result.n_estimation} |",
-        f"| operating point | y0 = {ds.y0:.3f} deg, u0 = {ds.u0:.3f} kPa |",
-        f"| output std / noise at rest | {np.std(ds.y):.3f} / {ds.noise_std:.4f} deg |",
-        f"| input range | [{ds.u.min():.2f}, {ds.u.max():.2f}] kPa |",
-        f"| regulator pressures | {'measured' if ds.p is not None else 'not reported'} |",
-        ""]
-    s = result.structured
+    lines += _experiment_lines(result, context or {})
     if result.regulator is not None:
         r = result.regulator
         lines += ["## Regulators (from their pressure sensors)", "",
@@ -141,62 +129,9 @@ def report_markdown(result: IdentificationResult, *, title: str = "Identificatio
                   f"{r.gain:.3f} (< 1: setpoint backlash), pressure validation fit "
                   f"{r.validation_fit:.1f} %.", ""]
     if s is not None:
-        m = s.summary
-        lines += [
-            "## Controller model (Table 1 structure behind dead time and lag)", "",
-            f"Validation fit (simulation) **{m.validation_fit:.1f} %** (estimation "
-            f"{m.estimation_fit:.1f} %); dead time **{1e3 * s.dead_time:.2f} ms**, lag "
-            f"**{1e3 * s.lag_tau:.2f} ms**.", "",
-            "| parameter | fitted ±2σ | delay-free (written) | Table 1 |", "|---|---|---|---|"]
-        table1 = {"a1": TABLE1_A[0], "a2": TABLE1_A[1], "b1": TABLE1_B[0], "b2": TABLE1_B[1]}
-        free = {"a1": s.a[0], "a2": s.a[1], "b1": s.b[0], "b2": s.b[1]}
-        b_iv = {"b1": s.b_intervals[0], "b2": s.b_intervals[1]} if s.b_intervals else {}
-        for name in ("a1", "a2", "b1", "b2"):
-            written = _iv(b_iv[name]) if name in b_iv else f"{free[name]:.5g}"
-            lines.append(f"| {name} | {_iv(m.params[name])} | {written} | {table1[name]} |")
-        z = m.zeros[0] if m.zeros else None
-        lines += [
-            "",
-            f"* DC gain {_iv(m.dc_gain, 4)} deg/kPa (Table 1: 0.595).",
-            f"* poles {', '.join(_c(p) for p in m.poles)} (|p| "
-            f"{', '.join(f'{abs(p):.4f}' for p in m.poles)}).",
-        ]
-        if z is not None:
-            lines.append(
-                f"* zero of G as fitted (includes the sub-sample latency f = "
-                f"{s.delay_fraction:.2f} sample): {_c(z)}, |z| in "
-                f"[{m.zero_modulus[0].low:.3f}, {m.zero_modulus[0].high:.3f}], on or outside "
-                f"the unit circle in {100 * m.zero_outside_probability:.0f} % of the draws; "
-                f"delay-free zero -b2/b1 = {-s.b[1] / s.b[0]:+.4f}.")
-        if s.continuous:
-            c1, c2, c3 = s.continuous
-            lines.append(f"* Eq. 8 twin: c1 = {c1:.1f} deg/(s² kPa), c2 = {c2:.3f} 1/s, "
-                         f"c3 = {c3:.1f} 1/s² (ωn = {math.sqrt(max(c3, 0.0)):.1f} rad/s, "
-                         f"ζ = {c2 / (2 * math.sqrt(c3)) if c3 > 0 else math.nan:.3f}).")
-        lines.append("")
-    a = result.arx
-    if a is not None:
-        fit = a.fit
-        lines += [
-            f"## Black-box ARX({len(fit.a)}, {len(fit.b)}), nk = {fit.nk} (chosen on held-out "
-            "data)", "",
-            f"Validation fit {a.validation_fit:.1f} % (best of "
-            f"{sum(math.isfinite(c.fit) for c in result.arx_candidates)} stable candidates: "
-            f"{max(c.fit for c in result.arx_candidates):.1f} %); dead time "
-            f"{1e3 * (fit.nk - 1) * (ds.t[1] - ds.t[0]):.0f} ms from nk.", "",
-            "| parameter | ±2σ |", "|---|---|"]
-        lines += [f"| {k} | {_iv(v)} |" for k, v in a.params.items()]
-        lines += ["", f"* DC gain {_iv(a.dc_gain, 4)} deg/kPa; zeros: " + (", ".join(
-            f"{_c(z)} (|z| [{iv.low:.3f}, {iv.high:.3f}])"
-            for z, iv in zip(a.zeros, a.zero_modulus, strict=True)) or "none") + "."]
-        for label, w in (("one-step", result.whiteness_one_step),
-                         ("simulation", result.whiteness_simulation)):
-            if w is not None:
-                lines.append(f"* whiteness of the {label} residuals (Ljung-Box, 25 lags, 99 %): "
-                             f"Q = {w.statistic:.1f} vs {w.threshold:.1f}, "
-                             f"{w.outside_band}/25 lags outside ±{w.band:.3f}: "
-                             f"{'white' if w.white else 'coloured'}.")
-        lines.append("")
+        lines += _structured_lines(s)
+    if result.arx is not None:
+        lines += _arx_lines(result)
     if result.cross_check:
         lines += ["## Cross-checks", ""]
         lines += [f"* {k}: {v:.4g}" if isinstance(v, float) else f"* {k}: {v}"
@@ -211,6 +146,89 @@ def report_markdown(result: IdentificationResult, *, title: str = "Identificatio
     if figures:
         lines += ["## Figures", ""] + [f"![{f[:-4]}]({f})" for f in FIGURES] + [""]
     return "\n".join(lines)
+
+
+def _experiment_lines(result: IdentificationResult, context: dict[str, Any]) -> list[str]:
+    """Return the report's experiment table: the caller's context, then the data's numbers."""
+    ds = result.dataset
+    lines = ["", "## Experiment", "", "| item | value |", "|---|---|"]
+    for key, value in context.items():
+        lines.append(f"| {key} | {value} |")
+    return lines + [
+        f"| samples analysed | {ds.n} ({ds.n * (ds.t[1] - ds.t[0]) if ds.n > 1 else 0:.1f} s), "
+        f"{ds.missing} missing (interpolated) |",
+        f"| estimation / validation | {result.n_estimation} / {ds.n - result.n_estimation} |",
+        f"| operating point | y0 = {ds.y0:.3f} deg, u0 = {ds.u0:.3f} kPa |",
+        f"| output std / noise at rest | {np.std(ds.y):.3f} / {ds.noise_std:.4f} deg |",
+        f"| input range | [{ds.u.min():.2f}, {ds.u.max():.2f}] kPa |",
+        f"| regulator pressures | {'measured' if ds.p is not None else 'not reported'} |",
+        ""]
+
+
+def _structured_lines(s: Any) -> list[str]:
+    """Return the report's controller-model section (Table 1 structure, dead time, lag)."""
+    m = s.summary
+    lines = [
+        "## Controller model (Table 1 structure behind dead time and lag)", "",
+        f"Validation fit (simulation) **{m.validation_fit:.1f} %** (estimation "
+        f"{m.estimation_fit:.1f} %); dead time **{1e3 * s.dead_time:.2f} ms**, lag "
+        f"**{1e3 * s.lag_tau:.2f} ms**.", "",
+        "| parameter | fitted ±2σ | delay-free (written) | Table 1 |", "|---|---|---|---|"]
+    table1 = {"a1": TABLE1_A[0], "a2": TABLE1_A[1], "b1": TABLE1_B[0], "b2": TABLE1_B[1]}
+    free = {"a1": s.a[0], "a2": s.a[1], "b1": s.b[0], "b2": s.b[1]}
+    b_iv = {"b1": s.b_intervals[0], "b2": s.b_intervals[1]} if s.b_intervals else {}
+    for name in ("a1", "a2", "b1", "b2"):
+        written = _iv(b_iv[name]) if name in b_iv else f"{free[name]:.5g}"
+        lines.append(f"| {name} | {_iv(m.params[name])} | {written} | {table1[name]} |")
+    z = m.zeros[0] if m.zeros else None
+    lines += [
+        "",
+        f"* DC gain {_iv(m.dc_gain, 4)} deg/kPa (Table 1: 0.595).",
+        f"* poles {', '.join(_c(p) for p in m.poles)} (|p| "
+        f"{', '.join(f'{abs(p):.4f}' for p in m.poles)}).",
+    ]
+    if z is not None:
+        lines.append(
+            f"* zero of G as fitted (includes the sub-sample latency f = "
+            f"{s.delay_fraction:.2f} sample): {_c(z)}, |z| in "
+            f"[{m.zero_modulus[0].low:.3f}, {m.zero_modulus[0].high:.3f}], on or outside "
+            f"the unit circle in {100 * m.zero_outside_probability:.0f} % of the draws; "
+            f"delay-free zero -b2/b1 = {-s.b[1] / s.b[0]:+.4f}.")
+    if s.continuous:
+        c1, c2, c3 = s.continuous
+        lines.append(f"* Eq. 8 twin: c1 = {c1:.1f} deg/(s² kPa), c2 = {c2:.3f} 1/s, "
+                     f"c3 = {c3:.1f} 1/s² (ωn = {math.sqrt(max(c3, 0.0)):.1f} rad/s, "
+                     f"ζ = {c2 / (2 * math.sqrt(c3)) if c3 > 0 else math.nan:.3f}).")
+    lines.append("")
+    return lines
+
+
+def _arx_lines(result: IdentificationResult) -> list[str]:
+    """Return the report's black-box ARX section: fit, parameters, zeros, residual whiteness."""
+    a, ds = result.arx, result.dataset
+    assert a is not None
+    fit = a.fit
+    lines = [
+        f"## Black-box ARX({len(fit.a)}, {len(fit.b)}), nk = {fit.nk} (chosen on held-out "
+        "data)", "",
+        f"Validation fit {a.validation_fit:.1f} % (best of "
+        f"{sum(math.isfinite(c.fit) for c in result.arx_candidates)} stable candidates: "
+        f"{max(c.fit for c in result.arx_candidates):.1f} %); dead time "
+        f"{1e3 * (fit.nk - 1) * (ds.t[1] - ds.t[0]):.0f} ms from nk.", "",
+        "| parameter | ±2σ |", "|---|---|"]
+    lines += [f"| {k} | {_iv(v)} |" for k, v in a.params.items()]
+    lines += ["", f"* DC gain {_iv(a.dc_gain, 4)} deg/kPa; zeros: " + (", ".join(
+        f"{_c(z)} (|z| [{iv.low:.3f}, {iv.high:.3f}])"
+        for z, iv in zip(a.zeros, a.zero_modulus, strict=True)) or "none") + "."]
+    for label, w in (("one-step", result.whiteness_one_step),
+                     ("simulation", result.whiteness_simulation)):
+        if w is not None:
+            lines.append(f"* whiteness of the {label} residuals (Ljung-Box, 25 lags, 99 %): "
+                         f"Q = {w.statistic:.1f} vs {w.threshold:.1f}, "
+                         f"{w.outside_band}/25 lags outside ±{w.band:.3f}: "
+                         f"{'white' if w.white else 'coloured'}.")
+    lines.append("")
+    return lines
 
 
 def write_figures(result: IdentificationResult, out_dir: str | os.PathLike[str]) -> list[Path]:
@@ -229,7 +247,14 @@ def write_figures(result: IdentificationResult, out_dir: str | os.PathLike[str])
     out.mkdir(parents=True, exist_ok=True)
     ds = result.dataset
     dt = float(ds.t[1] - ds.t[0]) if ds.n > 1 else 0.005
-    files = []
+    return [_save(_data_figure(plt, result), out / FIGURES[0]),
+            _save(_validation_figure(plt, result, dt), out / FIGURES[1]),
+            _save(_step_figure(plt, result, dt), out / FIGURES[2])]
+
+
+def _data_figure(plt: Any, result: IdentificationResult) -> Any:
+    """Figure 1: output and command (and measured pressures), estimation | validation."""
+    ds = result.dataset
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(9, 5))
     axes[0].plot(ds.t, ds.y, lw=0.6)
     axes[0].set_ylabel("y - y0 [deg]")
@@ -242,8 +267,12 @@ def write_figures(result: IdentificationResult, out_dir: str | os.PathLike[str])
     for ax in axes:
         ax.axvline(ds.t[min(result.n_estimation, ds.n - 1)], color="k", ls="--", lw=0.8)
     axes[0].set_title("identification data (dashed: estimation | validation)")
-    files.append(_save(fig, out / FIGURES[0]))
-    s = result.structured
+    return fig
+
+
+def _validation_figure(plt: Any, result: IdentificationResult, dt: float) -> Any:
+    """Figure 2: both models simulated from the input alone vs measured (validation part)."""
+    ds, s = result.dataset, result.structured
     fig, ax = plt.subplots(figsize=(9, 4))
     sl = slice(result.n_estimation, ds.n)
     ax.plot(ds.t[sl], ds.y[sl], lw=0.8, label="measured")
@@ -261,7 +290,12 @@ def write_figures(result: IdentificationResult, out_dir: str | os.PathLike[str])
     ax.set_ylabel("y - y0 [deg]")
     ax.set_title("validation: simulated from the input alone vs measured (first 3 s)")
     ax.legend(loc="upper right")
-    files.append(_save(fig, out / FIGURES[1]))
+    return fig
+
+
+def _step_figure(plt: Any, result: IdentificationResult, dt: float) -> Any:
+    """Figure 3: unit step responses of Table 1 and of the identified model (2 s)."""
+    s = result.structured
     fig, ax = plt.subplots(figsize=(9, 4))
     n = int(round(2.0 / dt))
     step = np.ones(n)
@@ -277,8 +311,7 @@ def write_figures(result: IdentificationResult, out_dir: str | os.PathLike[str])
     ax.set_ylabel("y [deg] per kPa")
     ax.set_title("unit step response")
     ax.legend(loc="upper right")
-    files.append(_save(fig, out / FIGURES[2]))
-    return files
+    return fig
 
 
 def _save(fig: Any, path: Path) -> Path:

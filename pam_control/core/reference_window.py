@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.core.units import DEG_PER_RAD
+
 __all__ = [
     "COVERED",
     "EARLY",
@@ -459,9 +461,6 @@ class StartBlend:
         return float(self.position(float(t)))
 
 
-_DEG = 180.0 / math.pi
-
-
 def window_from_trajectory(msg: Any, joint_name: str) -> ReferenceWindow:
     """Decode a ``trajectory_msgs/JointTrajectory`` window [rad] into model units (deg, deg/s).
 
@@ -484,10 +483,10 @@ def window_from_trajectory(msg: Any, joint_name: str) -> ReferenceWindow:
         raise ValueError("reference window has a zero stamp (needs the time of points[0])")
     try:
         offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
-        pos = [p.positions[idx] * _DEG for p in msg.points]
+        pos = [p.positions[idx] * DEG_PER_RAD for p in msg.points]
         vel = None
         if all(len(p.velocities) > idx for p in msg.points):
-            vel = [p.velocities[idx] * _DEG for p in msg.points]
+            vel = [p.velocities[idx] * DEG_PER_RAD for p in msg.points]
     except IndexError:
         raise ValueError(f"reference points lack joint index {idx}") from None
     return ReferenceWindow.from_points(t0, offsets, pos, vel)

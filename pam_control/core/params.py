@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ParamSpec", "describe_specs", "unique_specs"]
+__all__ = ["ParamSpec", "describe_specs", "flatten_params", "unique_specs"]
 
 
 @dataclass(frozen=True)
@@ -98,3 +98,14 @@ def describe_specs(specs: Iterable[ParamSpec]) -> str:
         lines.append(f"  {spec.name} (default {spec.default!r}){unit}{extra}{ro}")
         lines.append(f"      {spec.description}")
     return "\n".join(lines)
+
+
+def flatten_params(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten a ``ros__parameters`` mapping to dotted names (``{"a": {"b": 1}}`` -> ``a.b``)."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(flatten_params(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat

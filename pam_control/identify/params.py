@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from pam_control.core.arx import TABLE1_A, TABLE1_B
-from pam_control.core.params import ParamSpec
+from pam_control.core.params import ParamSpec, flatten_params
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA
 from pam_control.identify.analysis import AnalysisConfig
 from pam_control.identify.design import ExperimentConfig, as_tuple
@@ -153,7 +153,7 @@ def offline_parameters(ros_args: Sequence[str]) -> dict[str, Any]:
             doc = yaml.safe_load(Path(args[i + 1]).read_text()) or {}
             for section in ("/**", "identify", "/identify", "/**/identify"):
                 tree = (doc.get(section) or {}).get("ros__parameters", {})
-                given.update(_flatten(tree))
+                given.update(flatten_params(tree))
             i += 2
         else:
             i += 1
@@ -175,13 +175,3 @@ def offline_parameters(ros_args: Sequence[str]) -> dict[str, Any]:
     if reason:
         raise ValueError(reason)
     return values
-
-
-def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out

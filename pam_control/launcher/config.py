@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pam_control.core.params import flatten_params
 from pam_control.core.units import DEG_PER_RAD
 
 NODE_CLASSES = {
@@ -157,15 +158,5 @@ def _sections(path: str) -> list[tuple[str, set[str]]]:
         params = body.get("ros__parameters") if isinstance(body, dict) else None
         if not isinstance(params, dict):
             raise ValueError(f"{path}: section {section!r} has no ros__parameters mapping")
-        out.append((str(section), set(_flat(params))))
+        out.append((str(section), set(flatten_params(params))))
     return out
-
-
-def _flat(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            flat.update(_flat(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat

@@ -81,7 +81,7 @@ case "$cmd" in
     if [ $# -gt 0 ] && [ "${1#-}" = "$1" ] && [ -e "$1" ]; then exec "$py" -m pytest "$@"; fi
     exec "$py" -m pytest test "$@" ;;
   experiments) own_domain; exec "$py" -m pam_control.experiments.cli "$@" ;;
-  identify) own_domain; exec "$py" -m pam_control.nodes.identify "$@" ;;
+  identify) own_domain; exec "$py" -m pam_control.launcher.identify "$@" ;;
   bench)
     name="${1:-}"; [ -n "$name" ] || die "usage: ./run.sh bench <name> (see benchmarks/)"; shift
     [ -f "benchmarks/bench_${name}.py" ] || die "no benchmark benchmarks/bench_${name}.py"

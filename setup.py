@@ -14,7 +14,7 @@ EXECUTABLES = {
     "fake_hardware": "pam_control.nodes.fake_hardware:main",
     "bringup": "pam_control.bringup:main",
     "experiments": "pam_control.experiments.cli:main",
-    "identify": "pam_control.nodes.identify:main",
+    "identify": "pam_control.launcher.identify:main",
 }
 
 CAN_INTERFACES = {

@@ -30,7 +30,7 @@ TABLE1 = {"a1": (-1.9345, 9.2e-3), "a2": (0.9765, 12.8e-3), "b1": (0.0126, 1.3e-
 def _run_identify(processes: Any, tmp_path: Path, preset: str) -> tuple[int, dict[str, Any]]:
     out = tmp_path / preset
     started = time.monotonic()
-    child = processes.start("pam_control.nodes.identify", [
+    child = processes.start("pam_control.launcher.identify", [
         "--preset", preset, "--namespace", f"/ident_{preset}", "--ros-args",
         "-p", f"experiment.duration:={EXCITATION_S}", "-p", f"output.dir:={out}"],
         name=f"identify-{preset}")
@@ -84,7 +84,8 @@ def test_envelope_exit_ends_with_valves_safe_and_no_parameter_file(
     """A 1 deg envelope: the experiment ends (ramp to dP = 0), says why, writes no model."""
     from rclpy.parameter import Parameter
 
-    from pam_control.nodes.identify import Identify, fake_rig_nodes, finish_run
+    from pam_control.launcher.identify import fake_rig_nodes, finish_run
+    from pam_control.nodes.identify import Identify
     from pam_control.nodes.runtime import make_executor
 
     started = time.monotonic()
@@ -161,7 +162,7 @@ def test_ctrl_c_ramps_out_and_writes_no_parameter_file(processes: Any, tmp_path:
     from pam_test_utils import wait_until
 
     started = time.monotonic()
-    child = processes.start("pam_control.nodes.identify", [
+    child = processes.start("pam_control.launcher.identify", [
         "--preset", "paper", "--namespace", "/ident_sigint", "--ros-args",
         "-p", f"output.dir:={tmp_path}"], name="identify-sigint")
     assert wait_until(lambda: "excitation:" in child.output(), 30.0), child.output()
@@ -175,7 +176,7 @@ def test_ctrl_c_ramps_out_and_writes_no_parameter_file(processes: Any, tmp_path:
 
 def test_without_drivers_nothing_is_excited(processes: Any, tmp_path: Path) -> None:
     """No valve driver on the graph: a clear start-up error (exit 2), no experiment."""
-    child = processes.start("pam_control.nodes.identify", [
+    child = processes.start("pam_control.launcher.identify", [
         "--namespace", "/ident_alone", "--ros-args", "-p", "experiment.start_timeout:=1.0",
         "-p", f"output.dir:={tmp_path}"], name="identify-alone")
     assert child.popen.wait(timeout=30.0) == 2, child.output()
@@ -190,7 +191,8 @@ def test_refuses_to_start_while_another_node_commands_the_valves(
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import FluidPressure
 
-    from pam_control.nodes.identify import Identify, fake_rig_nodes
+    from pam_control.launcher.identify import fake_rig_nodes
+    from pam_control.nodes.identify import Identify
     from pam_control.nodes.qos import QOS_CONTROL
     from pam_control.nodes.runtime import make_executor
 

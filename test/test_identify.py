@@ -307,7 +307,7 @@ def test_amplitude_is_designed_for_the_envelope() -> None:
 
 def test_offline_command_line_writes_the_same_outputs(tmp_path) -> None:
     """``identify --offline``: the experiment and analysis without ROS, same files."""
-    from pam_control.nodes.identify import main
+    from pam_control.launcher.identify import main
 
     out = tmp_path / "paper"
     assert main(["--offline", "--preset", "paper", "--ros-args", "-p",

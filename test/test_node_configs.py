@@ -77,7 +77,10 @@ def test_config_yaml_states_the_code_defaults(name: str, ros_context: Any) -> No
 @pytest.mark.parametrize("name", sorted(NODES))
 def test_help_lists_every_parameter(name: str, capsys: pytest.CaptureFixture[str]) -> None:
     module = importlib.import_module(f"pam_control.nodes.{name}")
-    assert module.main(["--help"]) == 0
+    # identify's console script is the launcher's (it may compose the fake rig's nodes)
+    script = importlib.import_module("pam_control.launcher.identify") if name == "identify" \
+        else module
+    assert script.main(["--help"]) == 0
     out = capsys.readouterr().out
     missing = [spec.name for spec in module.PARAMS if spec.name not in out]
     assert not missing, missing

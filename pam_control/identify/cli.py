@@ -3,7 +3,7 @@
 :func:`parse_args` splits the executable's own options from the ROS arguments (everything from
 ``--ros-args`` on); :func:`run_offline` is ``identify --offline``: the same experiment and
 analysis on the rig model in simulated time. The ROS side (``rclpy.init``, the fake rig's
-nodes, the executor) is :func:`pam_control.nodes.identify.main`.
+nodes, the executor) is :func:`pam_control.launcher.identify.main`.
 """
 
 from __future__ import annotations

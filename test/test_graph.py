@@ -152,7 +152,9 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
 
     valve = graph.nodes["valve_driver"]
     rig = graph.nodes["fake_hardware"].rig
-    assert abs(rig.true_state()["p1_target"] - P0_PA) > 1e3, "the controller is not commanding"
+    accepted = valve.accepted
+    graph.spin_for(0.2)
+    assert valve.accepted > accepted + 10, "the controller is not commanding"
     timeout = valve.get_parameter("command_timeout").value
     trips_before = valve.watchdog_trips
     graph.children["afsmc_controller"].send_signal(signal.SIGKILL)

@@ -14,6 +14,8 @@ import pytest
 import yaml
 from pam_test_utils import REPO
 
+from pam_control.core.params import flatten_params
+
 NODES = {
     "valve_driver": "ValveDriver",
     "angle_sensor": "AngleSensor",
@@ -24,18 +26,8 @@ NODES = {
 }
 
 
-def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out
-
-
 def _joint_description() -> dict[str, Any]:
-    return _flatten(yaml.safe_load((REPO / "config" / "joint.yaml").read_text())
+    return flatten_params(yaml.safe_load((REPO / "config" / "joint.yaml").read_text())
                     ["/**"]["ros__parameters"])
 
 
@@ -54,7 +46,7 @@ def test_joint_description_is_read_by_the_nodes_with_the_code_defaults() -> None
 def test_config_yaml_states_the_code_defaults(name: str, ros_context: Any) -> None:
     module = importlib.import_module(f"pam_control.nodes.{name}")
     path = REPO / "config" / f"{name}.yaml"
-    in_file = _flatten(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
+    in_file = flatten_params(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
     defaults = {spec.name: spec.default for spec in module.PARAMS}
     joint = {k: v for k, v in _joint_description().items() if k in defaults}
     assert not set(joint) & set(in_file), "the joint description has one home: joint.yaml"

@@ -471,22 +471,43 @@ def window_from_trajectory(msg: Any, joint_name: str) -> ReferenceWindow:
     ValueError
         Wrong joint, zero stamp, empty, non-finite or non-increasing points (the reason).
     """
-    names = list(msg.joint_names)
-    if joint_name in names:
-        idx = names.index(joint_name)
-    elif not names:
-        idx = 0
-    else:
-        raise ValueError(f"reference is for joints {names}, not {joint_name!r}")
+    idx = joint_column(msg.joint_names, joint_name)
+    if idx is None:
+        raise ValueError(f"reference is for joints {list(msg.joint_names)}, not {joint_name!r}")
     t0 = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
     if t0 == 0:
         raise ValueError("reference window has a zero stamp (needs the time of points[0])")
     try:
-        offsets = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
-        pos = [p.positions[idx] * DEG_PER_RAD for p in msg.points]
-        vel = None
-        if all(len(p.velocities) > idx for p in msg.points):
-            vel = [p.velocities[idx] * DEG_PER_RAD for p in msg.points]
+        offsets, pos, vel = point_columns(msg.points, idx)
     except IndexError:
         raise ValueError(f"reference points lack joint index {idx}") from None
     return ReferenceWindow.from_points(t0, offsets, pos, vel)
+
+
+def joint_column(names: Sequence[str], joint_name: str) -> int | None:
+    """Return the column of ``joint_name`` in a trajectory's ``joint_names`` (0 if unnamed).
+
+    None if the trajectory names other joints only.
+    """
+    names = list(names)
+    if joint_name in names:
+        return names.index(joint_name)
+    return 0 if not names else None
+
+
+def point_columns(points: Sequence[Any], idx: int
+                  ) -> tuple[list[float], list[float], list[float] | None]:
+    """Return times [s], positions [deg] and velocities [deg/s] of column ``idx``.
+
+    ``points`` are ``trajectory_msgs/JointTrajectoryPoint`` [rad]; the velocities are None
+    unless every point has one.
+
+    Raises
+    ------
+    IndexError
+        If a point lacks the column.
+    """
+    times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in points]
+    pos = [p.positions[idx] * DEG_PER_RAD for p in points]
+    has_vel = bool(points) and all(len(p.velocities) > idx for p in points)
+    return times, pos, [p.velocities[idx] * DEG_PER_RAD for p in points] if has_vel else None

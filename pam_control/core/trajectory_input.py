@@ -45,8 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.core.reference_window import HermiteTrajectory
-from pam_control.core.units import DEG_PER_RAD
+from pam_control.core.reference_window import HermiteTrajectory, joint_column, point_columns
 
 __all__ = [
     "EXECUTING",
@@ -216,22 +215,14 @@ def decode_points(msg: Any, joint_name: str
     TrajectoryRejected
         Wrong joint (``INVALID_JOINTS``), points lacking the joint's column.
     """
-    names = list(msg.joint_names)
-    if joint_name in names:
-        idx = names.index(joint_name)
-    elif not names:
-        idx = 0
-    else:
-        raise TrajectoryRejected(f"trajectory is for joints {names}, not {joint_name!r}",
-                                 INVALID_JOINTS)
+    idx = joint_column(msg.joint_names, joint_name)
+    if idx is None:
+        raise TrajectoryRejected(f"trajectory is for joints {list(msg.joint_names)}, not "
+                                 f"{joint_name!r}", INVALID_JOINTS)
     try:
-        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
-        pos = [p.positions[idx] * DEG_PER_RAD for p in msg.points]
-        has_vel = bool(msg.points) and all(len(p.velocities) > idx for p in msg.points)
-        vel = [p.velocities[idx] * DEG_PER_RAD for p in msg.points] if has_vel else None
+        return point_columns(msg.points, idx)
     except IndexError:
         raise TrajectoryRejected(f"trajectory points lack joint index {idx}") from None
-    return times, pos, vel
 
 
 def check_points(times: Sequence[float], positions: Sequence[float],

@@ -93,8 +93,8 @@ class AngleSensor(ReleasingLifecycleNode):
             f"/node {self._params['can.adc_node_id']:#x}"))
         self._msg = JointState(name=[self._params["joint_name"]], position=[0.0],
                                velocity=[0.0])
-        if self._params["autostart"] and self.trigger_configure() == _SUCCESS:
-            self.trigger_activate()
+        if self._params["autostart"]:
+            self.autostart()
 
     samples = property(lambda self: self.sampler.samples, doc="Published samples.")
     consecutive_misses = property(lambda self: self.sampler.consecutive_misses,

@@ -11,6 +11,30 @@ class ReleasingLifecycleNode(LifecycleNode):
     Subclasses implement ``_release``: the safe state first, then bus and ROS entities.
     """
 
+    AUTOSTART_RETRY = 1.0
+    """Seconds between activation attempts of :meth:`autostart` while the module is missing."""
+
+    def autostart(self) -> None:
+        """Configure and activate now; retry a refused activation while inactive.
+
+        A refused activation (the module not heard yet, e.g. a fake rig process still
+        starting) is tried again every :data:`AUTOSTART_RETRY` s.
+        """
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return
+        if self.trigger_activate() == TransitionCallbackReturn.SUCCESS:
+            return
+        from pam_control.nodes.qos import steady_clock
+
+        def retry() -> None:
+            if self._state_machine.current_state[1] != "inactive":
+                timer.cancel()
+                return
+            if self.trigger_activate() == TransitionCallbackReturn.SUCCESS:
+                timer.cancel()
+
+        timer = self.create_timer(self.AUTOSTART_RETRY, retry, clock=steady_clock())
+
     def _release(self, label: str) -> None:
         raise NotImplementedError
 

@@ -83,8 +83,8 @@ class ValveDriver(ReleasingLifecycleNode):
         self._sp_msg = JointState(name=MUSCLES, effort=[0.0, 0.0])
         self._pr_msg = JointState(name=MUSCLES, effort=[0.0, 0.0])
         self._ap_msg = FluidPressure()
-        if p["autostart"] and self.trigger_configure() == _SUCCESS:
-            self.trigger_activate()
+        if p["autostart"]:
+            self.autostart()
 
     # --- parameters -----------------------------------------------------------------------
     def _configure_time_only(self, params: list[Any]) -> SetParametersResult:

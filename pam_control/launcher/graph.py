@@ -26,7 +26,7 @@ from typing import Any
 
 from pam_control.launcher.config import NODE_CLASSES, RunConfig
 from pam_control.launcher.figures import write_outputs
-from pam_control.launcher.recorder import Recorder, snapshot, summarize
+from pam_control.launcher.recorder import MAX_ROWS, Recorder, snapshot, summarize
 
 LIFECYCLE_NODES = ("valve_driver", "angle_sensor")
 #: Seconds the graph runs before the reference starts (see Graph.start).
@@ -157,8 +157,11 @@ class Graph:
             raise
         self.recorder: Recorder | None = None
 
-    def start(self, timeout: float = 30.0) -> None:
-        """Activate the drivers, wait for the graph to connect, start the reference."""
+    def start(self, timeout: float = 30.0, max_rows: int = MAX_ROWS) -> None:
+        """Activate the drivers, wait for the graph to connect, start the reference.
+
+        ``max_rows`` bounds the recorder (the newest rows are kept).
+        """
         for name in LIFECYCLE_NODES:
             node = self.nodes[name]
             for step in ("trigger_configure", "trigger_activate"):
@@ -173,7 +176,7 @@ class Graph:
         # timers, all in phase) pays one-off costs (type support, first publish) that stalled
         # the loop by ~10 ms at t ~ 1 s when it fell inside the run.
         self.spin_for(WARM_UP_S)
-        self.recorder = Recorder(self.node, self.cfg.quiet)
+        self.recorder = Recorder(self.node, self.cfg.quiet, max_rows=max_rows)
         if not call_trigger(self.node, self.executor, "reference_generator/start"):
             raise RuntimeError("reference_generator/start failed")
         self.recorder.started = time.monotonic()

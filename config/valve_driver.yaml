@@ -1,11 +1,12 @@
-# valve_driver (msg_docs/valve_driver.md): pressure_command (dP) -> Eq. 1 -> valve RPDO over CAN.
+# valve_driver (msg_docs/valve_driver.md): pressure_command (P1 absolute = ambient + P0 + dP)
+# -> Eq. 1 -> valve RPDO over CAN. P0 and the ambient pressure: config/joint.yaml (joint.p0,
+# joint.ambient_pressure; a 'p0' here is refused).
 # ROS 2 params file; every default here equals the code default (test_node_valve_driver checks).
 /**:
   ros__parameters:
     autostart: true               # read-only; false when a lifecycle manager drives transitions
-    p0: 200000.0                  # [Pa] P0 of Eq. 1: P1 = P0 + dP, P2 = P0 - dP
-    p_min: 0.0                    # [Pa] lowest set pressure of each regulator
-    p_max: 400000.0               # [Pa] highest set pressure of each regulator
+    p_min: 0.0                    # [Pa] gauge, lowest set pressure of each regulator
+    p_max: 400000.0               # [Pa] gauge, highest set pressure of each regulator
     # safety parameters (everything below but heartbeat_timeout/latency_window): they change
     # only while the node is unconfigured (msg_docs/valve_driver.md)
     max_command_age: 0.01         # [s] older commands are dropped (the watchdog handles silence)

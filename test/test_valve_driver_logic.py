@@ -26,12 +26,14 @@ from pam_control.canbus.valve_params import (
     guard_config,
     safe_pressure,
 )
-from pam_control.core.joint import muscle_pressures
+from pam_control.core.joint import AMBIENT_PA, muscle_pressures
 from pam_control.core.metrics import LatencyRing
 from pam_control.nodes.can_params import can_param_specs
 
 MS = 1_000_000
 DEFAULTS = {s.name: s.default for s in (*VALVE_DRIVER_PARAMS, *can_param_specs())}
+P1_AT_ZERO = AMBIENT_PA + 200e3
+"""pressure_command of dP = 0 with the default joint description: ambient + P0 [Pa absolute]."""
 
 
 def tracking(dp: float = 50e3, cfg: GuardConfig | None = None) -> ValveGuard:
@@ -51,7 +53,8 @@ def test_guard_writes_eq1_of_core_joint() -> None:
 
 def test_cross_check_refuses_inconsistent_sets_with_a_reason() -> None:
     assert cross_check(DEFAULTS) is None
-    assert "p_min <= p0 <= p_max" in cross_check({**DEFAULTS, "p_min": 300e3})
+    assert "p_min <= joint.p0 <= p_max" in cross_check({**DEFAULTS, "p_min": 300e3})
+    assert "p_min <= joint.p0" in cross_check({**DEFAULTS, "joint.p0": 450e3})
     vent = {**DEFAULTS, "safe_state": "vent"}
     assert safe_pressure(vent) == 0.0
     assert "can.valve_safe_pa" in cross_check(vent)  # the module would undo the safe state
@@ -207,9 +210,10 @@ def active_core() -> tuple[ValveDriverCore, FakeIO, FakeBus]:
 
 def test_core_writes_accepted_commands_and_counts_rejections() -> None:
     core, io, bus = active_core()
-    assert core.command(25e3, 1000 * MS, 1000 * MS)
+    assert core.command(P1_AT_ZERO + 25e3, 1000 * MS, 1000 * MS)  # P1 absolute on the topic
     assert bus.sent[-1] == io.written[-1] == (225e3, 175e3) and core.accepted == 1
-    assert not core.command(25e3, 900 * MS, 1000 * MS)  # older than the last accepted
+    assert core.guard.applied_command == P1_AT_ZERO + 25e3  # what valve/applied reports
+    assert not core.command(P1_AT_ZERO + 25e3, 900 * MS, 1000 * MS)  # older than the last
     assert core.rejected_stale == 1 and ("rejected_stale", "WARN") in io.faults
     assert not core.command(float("nan"), 1005 * MS, 1005 * MS)
     assert core.refused == core.rejected_nonfinite == 1
@@ -221,9 +225,9 @@ def test_core_writes_accepted_commands_and_counts_rejections() -> None:
 
 def test_core_bus_error_starts_the_controlled_stop_and_shutdown_reaches_safe() -> None:
     core, io, bus = active_core()
-    core.command(50e3, 1000 * MS, 1000 * MS)
+    core.command(P1_AT_ZERO + 50e3, 1000 * MS, 1000 * MS)
     bus.fail = 1
-    assert not core.command(50e3, 1005 * MS, 1005 * MS)
+    assert not core.command(P1_AT_ZERO + 50e3, 1005 * MS, 1005 * MS)
     assert core.bus_errors == 1 and core.guard.latched and core.stops == 1
     assert core.status("active", "", "p0")[0] == "ERROR"
     core.shutdown()
@@ -231,3 +235,22 @@ def test_core_bus_error_starts_the_controlled_stop_and_shutdown_reaches_safe() -
     assert bus.sent[-1] == core.guard.safe_pair
     dp = [0.5 * (p1 - p2) for p1, p2 in bus.sent[1:]]
     assert max(abs(b - a) for a, b in zip(dp[:-1], dp[1:], strict=True)) < 50e3  # a ramp
+
+
+def test_core_refuses_a_gauge_or_non_physical_command_with_the_reason_in_absolute_pa() -> None:
+    """pressure_command is absolute: a dP sent as such (25 kPa) is far below ambient + P0."""
+    core, io, bus = active_core()
+    assert not core.command(25e3, 1000 * MS, 1000 * MS)
+    assert core.refused == 1 and core.guard.latched and bus.sent[-1] == (200e3, 200e3)
+    assert ("refused_range", "ERROR") in io.faults
+    reason = core.guard.latched
+    assert "25000 Pa absolute" in reason and "[101325, 501325] Pa absolute" in reason
+    for bad in (0.0, -P1_AT_ZERO, AMBIENT_PA - 2.0, P1_AT_ZERO + 200e3 + 2.0):  # 1 Pa slack
+        core, io, _ = active_core()
+        assert not core.command(bad, 1000 * MS, 1000 * MS), bad
+        assert core.guard.latched.startswith("refused_range"), bad
+    core, io, _ = active_core()
+    assert not core.command(-1.0, 1000 * MS, 1000 * MS)
+    assert "not an absolute pressure" in core.guard.latched
+    core, io, _ = active_core()  # the extremes of the range are accepted: one muscle at 0 gauge
+    assert core.command(AMBIENT_PA, 1000 * MS, 1000 * MS) and io.written[-1] == (0.0, 400e3)

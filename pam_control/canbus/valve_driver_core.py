@@ -47,10 +47,13 @@ class DriverIO(Protocol):
     """What the core asks of its node (levels are ``"OK"``, ``"WARN"``, ``"ERROR"``)."""
 
     def publish_written(self, p1: float, p2: float, stamp: Any) -> None:
-        """Publish a pair written to the module (``stamp``: the command's, None: now)."""
+        """Publish a pair [Pa gauge] written to the module (``stamp``: the command's, None: now).
+
+        The guard's ``applied_command`` is already this pair's (absolute P1 of Eq. 1).
+        """
 
     def publish_pressures(self, stamp_ns: int, p1: float, p2: float) -> None:
-        """Publish the module's measured pressures [Pa], sampled at ``stamp_ns`` (ROS time)."""
+        """Publish the module's measured pressures [Pa gauge], sampled at ``stamp_ns`` (ROS)."""
 
     def publish_state(self) -> None:
         """Publish the driver's state label if it changed."""
@@ -111,12 +114,16 @@ class ValveDriverCore:
         self.stop_enabled = self.stop_running = False
 
     # --- commands and writes -------------------------------------------------------------------
-    def command(self, dp: float, stamp_ns: int, now_ns: int, stamp: Any = None) -> bool:
-        """Check and apply one ΔP command [Pa]; True if written (restart the watchdog)."""
+    def command(self, p1_abs: float, stamp_ns: int, now_ns: int, stamp: Any = None) -> bool:
+        """Check and apply one ``pressure_command``: muscle 1's absolute set pressure [Pa].
+
+        True if written (restart the watchdog). Checks and Eq. 1:
+        :meth:`~pam_control.canbus.valve_guard.ValveGuard.command_abs`.
+        """
         guard = self.guard
         before = guard.state
         latched_before = guard.latched is not None
-        verdict = guard.command(dp, stamp_ns, now_ns, time.monotonic())
+        verdict = guard.command_abs(p1_abs, stamp_ns, now_ns, time.monotonic())
         if verdict.key == "resuming" and before != "resuming":
             self.io.report("resuming", f"after a stop, {guard.stop_reason}", "WARN")
         if verdict.write is None:

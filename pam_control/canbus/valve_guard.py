@@ -17,8 +17,11 @@ stamps [ns] on the ROS clock. States (``msg_docs/valve_driver.md``)::
                                 resume_rate) --gap within resume_tolerance--> tracking
 
 Eq. 1 (:func:`pam_control.core.joint.muscle_pressures`): :math:`P_1 = P_0 + \Delta P`,
-:math:`P_2 = P_0 - \Delta P`; a command with
+:math:`P_2 = P_0 - \Delta P` (gauge); a command with
 :math:`P_1` or :math:`P_2` outside ``[p_min, p_max]`` is *refused* (not clamped).
+``pressure_command`` carries muscle 1's *absolute* set pressure
+:math:`P_{1,abs} = p_{amb} + P_0 + \Delta P` (:meth:`ValveGuard.command_abs` converts and
+checks it); the state machine works on :math:`\Delta P`.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from pam_control.canbus.ramp import MAX_STEP_S, PressureRamp
-from pam_control.core.joint import muscle_pressures
+from pam_control.core.joint import AMBIENT_PA, muscle_pressures
 
 __all__ = ["GuardConfig", "OwnerLock", "STATES", "ValveGuard", "Verdict", "driver_status",
            "guard_values", "run_shutdown"]
@@ -48,6 +51,7 @@ class GuardConfig:
     """Limits and stop settings (SI: Pa, s, ns for stamps)."""
 
     p0: float = 200e3
+    ambient: float = AMBIENT_PA
     p_min: float = 0.0
     p_max: float = 400e3
     safe_pa: float = 200e3
@@ -109,6 +113,15 @@ class ValveGuard:
         return 0.5 * (self.applied[0] - self.applied[1])
 
     @property
+    def applied_command(self) -> float:
+        """The applied command as ``pressure_command`` states it [Pa absolute].
+
+        ``ambient + P0 +`` :attr:`applied_dp`: muscle 1's set pressure whenever the pair
+        follows Eq. 1 (always but in a stop to ``vent``, whose pair is ``(p_min, p_min)``).
+        """
+        return self.cfg.ambient + self.cfg.p0 + self.applied_dp
+
+    @property
     def safe_pair(self) -> tuple[float, float]:
         """The safe state ``(safe_pa, safe_pa)``."""
         return self.cfg.safe_pa, self.cfg.safe_pa
@@ -141,6 +154,32 @@ class ValveGuard:
             self._start_ramp(now, "deactivated")
 
     # --- commands --------------------------------------------------------------------------
+    def command_abs(self, p1_abs: float, stamp_ns: int, now_ns: int, now: float) -> Verdict:
+        r"""Check one ``pressure_command``: muscle 1's absolute set pressure [Pa].
+
+        Non-finite, not above 0 or outside :math:`p_{amb} + [P_0 - |\Delta P|_{max},
+        P_0 + |\Delta P|_{max}]` (both muscles within ``[p_min, p_max]``) → refused (latched
+        stop), the reason in absolute pressures; else :meth:`command` with
+        :math:`\Delta P = P_{1,abs} - p_{amb} - P_0`.
+        """
+        cfg = self.cfg
+        if self.latched is not None:
+            return Verdict(None, "ignored_latched", f"command ignored: stopped ({self.latched})")
+        if not math.isfinite(p1_abs):
+            return self.refuse("refused_nonfinite", f"non-finite pressure_command {p1_abs}", now)
+        dp = p1_abs - cfg.ambient - cfg.p0
+        if p1_abs <= 0.0 or abs(dp) > self.dp_limit:
+            low = cfg.ambient + cfg.p0 - (self.dp_limit - RANGE_TOLERANCE_PA)
+            high = cfg.ambient + cfg.p0 + (self.dp_limit - RANGE_TOLERANCE_PA)
+            what = "not an absolute pressure" if p1_abs <= 0.0 else (
+                f"dP {dp:.6g} Pa, muscle 2 at {cfg.ambient + cfg.p0 - dp:.6g} Pa")
+            return self.refuse(
+                "refused_range", f"non-physical pressure_command {p1_abs:.6g} Pa absolute "
+                f"({what}): muscle 1's set pressure must be in [{low:.6g}, {high:.6g}] Pa "
+                f"absolute (ambient {cfg.ambient:g} + P0 {cfg.p0:g} +- dP, both muscles in "
+                f"[p_min {cfg.p_min:g}, p_max {cfg.p_max:g}] Pa gauge)", now)
+        return self.command(dp, stamp_ns, now_ns, now)
+
     def command(self, dp: float, stamp_ns: int, now_ns: int, now: float) -> Verdict:
         """Check one ΔP command [Pa] stamped ``stamp_ns``; return what to write.
 

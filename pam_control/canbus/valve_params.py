@@ -9,26 +9,26 @@ ranges: ``msg_docs/valve_driver.md``. :func:`cross_check` refuses inconsistent c
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA, SCURVE_MARGIN, stop_rate
 from pam_control.canbus.valve_guard import GuardConfig
+from pam_control.core.joint import JOINT_PRESSURE_PARAMS
 from pam_control.core.params import ParamSpec
-from pam_control.core.units import P0_PA
 
-__all__ = ["SAFE_STATES", "VALVE_DRIVER_PARAMS", "cross_check", "guard_config", "safe_pressure"]
+__all__ = ["REMOVED_PARAMS", "SAFE_STATES", "VALVE_DRIVER_PARAMS", "cross_check",
+           "guard_config", "removed_params_error", "safe_pressure"]
 
 SAFE_STATES = ("p0", "vent")
 
 VALVE_DRIVER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("autostart", True, "configure + activate at start; false: a lifecycle manager "
               "(bringup) drives the transitions", read_only=True),
-    ParamSpec("p0", P0_PA, "initial pressure P0 of Eq. 1 (both muscles at dP = 0)",
-              range=(0.0, 1e6), units="Pa"),
-    ParamSpec("p_min", 0.0, "lowest set pressure of each regulator; commands with P0 - |dP| "
-              "below it are refused", range=(0.0, 1e6), units="Pa"),
-    ParamSpec("p_max", 400e3, "highest set pressure of each regulator; commands with "
+    *JOINT_PRESSURE_PARAMS,  # joint.p0 (P0 of Eq. 1), joint.ambient_pressure: joint.yaml
+    ParamSpec("p_min", 0.0, "lowest set pressure of each regulator, gauge; commands with "
+              "P0 - |dP| below it are refused", range=(0.0, 1e6), units="Pa"),
+    ParamSpec("p_max", 400e3, "highest set pressure of each regulator, gauge; commands with "
               "P0 + |dP| above it are refused", range=(0.0, 1e6), units="Pa"),
     ParamSpec("max_command_age", 0.010, "drop commands whose stamp is older than this vs. the "
               "ROS clock (the watchdog handles the silence)", range=(1e-4, 1.0), units="s"),
@@ -69,23 +69,41 @@ VALVE_DRIVER_PARAMS: tuple[ParamSpec, ...] = (
 )
 """The driver's own parameters (the node adds the ``can.*`` specs)."""
 
+REMOVED_PARAMS: dict[str, str] = {
+    "p0": "P0 is the joint description's joint.p0 (config/joint.yaml, read by the valve "
+          "driver, the controller and identify alike)",
+}
+"""Parameters the driver no longer has -> where their value lives now."""
+
+
+def removed_params_error(names: Iterable[str]) -> str | None:
+    """Return why a parameter file setting one of :data:`REMOVED_PARAMS` is refused, or None.
+
+    rcl ignores undeclared parameters silently: an old YAML with ``p0: 180000.0`` would leave
+    P0 at the joint description's value without a word.
+    """
+    found = sorted(set(names) & set(REMOVED_PARAMS))
+    if not found:
+        return None
+    return "; ".join(f"parameter {name!r} was removed: {REMOVED_PARAMS[name]}" for name in found)
+
 
 def safe_pressure(v: Mapping[str, Any]) -> float:
-    """Return the safe set pressure [Pa] of both muscles (``p0``; ``p_min`` for ``vent``)."""
-    return v["p0"] if v["safe_state"] == "p0" else v["p_min"]
+    """Return the safe set pressure [Pa] of both muscles (``joint.p0``; ``p_min`` for ``vent``)."""
+    return v["joint.p0"] if v["safe_state"] == "p0" else v["p_min"]
 
 
 def cross_check(v: Mapping[str, Any]) -> str | None:
     """Return why the parameter set ``v`` is inconsistent, or None.
 
-    Needs ``p_min <= p0 <= p_max``, ``p_min < p_max``, ``can.valve_safe_pa`` equal to
+    Needs ``p_min <= joint.p0 <= p_max``, ``p_min < p_max``, ``can.valve_safe_pa`` equal to
     :func:`safe_pressure` (within half a wire count) and ``p_max`` encodable on the wire
     (``32767 * can.pressure_pa_per_count``). The validity of the ``can.*`` set itself is the
     node's check (``can_config_error``).
     """
-    if not v["p_min"] <= v["p0"] <= v["p_max"] or v["p_min"] >= v["p_max"]:
-        return f"need p_min <= p0 <= p_max and p_min < p_max, got {v['p_min']}, " \
-               f"{v['p0']}, {v['p_max']}"
+    if not v["p_min"] <= v["joint.p0"] <= v["p_max"] or v["p_min"] >= v["p_max"]:
+        return f"need p_min <= joint.p0 <= p_max and p_min < p_max, got {v['p_min']}, " \
+               f"{v['joint.p0']}, {v['p_max']}"
     safe = safe_pressure(v)
     if abs(v["can.valve_safe_pa"] - safe) > 0.5 * v["can.pressure_pa_per_count"]:
         return (f"can.valve_safe_pa ({v['can.valve_safe_pa']:g} Pa, the valve module's own "
@@ -100,7 +118,8 @@ def cross_check(v: Mapping[str, Any]) -> str | None:
 def guard_config(v: Mapping[str, Any]) -> GuardConfig:
     """Build the :class:`GuardConfig` of a parameter set (taken on configure)."""
     return GuardConfig(
-        p0=v["p0"], p_min=v["p_min"], p_max=v["p_max"], safe_pa=safe_pressure(v),
+        p0=v["joint.p0"], ambient=v["joint.ambient_pressure"], p_min=v["p_min"],
+        p_max=v["p_max"], safe_pa=safe_pressure(v),
         max_age_ns=int(v["max_command_age"] * 1e9), max_lead_ns=int(v["max_command_lead"] * 1e9),
         hold_s=v["watchdog_hold"],
         stop_rate=stop_rate(v["stop_max_speed"], v["stop_dc_gain"], SCURVE_MARGIN),

@@ -3,7 +3,8 @@
 Runs, one after the other in one invocation (so that they share the machine's state):
 
 * ``bare composed``   — three minimal rclpy nodes in one process (200 Hz steady timer ->
-  JointState -> FluidPressure -> a subscriber that timestamps arrival), same executor kind;
+  JointState -> FluidPressure (muscle 1's absolute set pressure, as the controller sends it)
+  -> a subscriber that timestamps arrival), same executor kind;
 * ``pam composed``    — ``bringup --layout composed`` on the fake rig;
 * ``bare processes``  — the same relay with the middle node in a second process;
 * ``pam processes``   — ``bringup --layout processes``.
@@ -32,6 +33,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pam_control.core import metrics  # noqa: E402
+from pam_control.core.joint import AMBIENT_PA  # noqa: E402
+from pam_control.core.units import P0_PA, PA_PER_KPA  # noqa: E402
 
 PERIOD = 0.005
 
@@ -59,10 +62,11 @@ def _relay_nodes(context, roles: set[str], samples: list[float], stamps: list[fl
         ctrl = Node("bare_controller", namespace=namespace, context=context)
         cpub = ctrl.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
         out = FluidPressure()
+        p1_at_zero = AMBIENT_PA + P0_PA  # the same absolute P1 as the controller's command
 
         def on_sample(m: JointState) -> None:
             out.header.stamp = m.header.stamp
-            out.fluid_pressure = 1.0 + m.position[0]
+            out.fluid_pressure = p1_at_zero + m.position[0] * PA_PER_KPA
             cpub.publish(out)
 
         ctrl.create_subscription(JointState, "joint_states", on_sample, QOS_CONTROL)

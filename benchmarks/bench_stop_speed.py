@@ -38,11 +38,13 @@ def _run(fault: str, dp: float, context) -> tuple[float, float]:
     from pam_control.canbus.codec import CanConfig
     from pam_control.canbus.devices import ValveModuleEmulator
     from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA
+    from pam_control.core.joint import JointDescription, command_pressure
     from pam_control.nodes.qos import QOS_CONTROL
     from pam_control.nodes.valve_driver import ValveDriver
     from pam_control.rig.cosim import RealtimeRig
     from pam_control.rig.physics import RigModel, RigParams
 
+    JOINT = JointDescription()  # noqa: N806 - the package defaults of config/joint.yaml
     channel = f"bench-{uuid.uuid4().hex[:8]}"
     rig = RealtimeRig(RigModel(RigParams()))
     module_bus = open_bus("inproc", channel)
@@ -60,7 +62,8 @@ def _run(fault: str, dp: float, context) -> tuple[float, float]:
         end = time.monotonic() + duration
         while time.monotonic() < end:
             if command is not None:
-                msg = FluidPressure(fluid_pressure=command)
+                # pressure_command: muscle 1's absolute set pressure ambient + P0 + dP
+                msg = FluidPressure(fluid_pressure=command_pressure(command, JOINT))
                 msg.header.stamp = tester.get_clock().now().to_msg()
                 pub.publish(msg)
             executor.spin_once(timeout_sec=0.005)

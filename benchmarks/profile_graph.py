@@ -297,9 +297,8 @@ def micro_costs(repeat: int = 4000) -> dict[str, float]:
         msgs = {
             "JointState 1 joint (joint_states)": JointState(name=["j"], position=[0.0],
                                                              velocity=[0.0]),
-            "JointState 2 names + effort (valve set-point echo)": JointState(
-                name=["muscle_1", "muscle_2"], effort=[1.0, 2.0]),
-            "FluidPressure (pressure_command)": FluidPressure(fluid_pressure=1.0),
+            "FluidPressure (pressure_command, valve/applied, valve/muscle_i/pressure)":
+                FluidPressure(fluid_pressure=301325.0),
             "Float64MultiArray 16 doubles (~/state)": Float64MultiArray(data=[0.0] * 16),
         }
         for label, msg in msgs.items():

@@ -8,6 +8,7 @@ The node's own (joint, diagnostics thresholds), the supervisor's
 
 from __future__ import annotations
 
+from pam_control.core.joint import JOINT_PRESSURE_PARAMS
 from pam_control.core.params import ParamSpec
 from pam_control.core.registry import REGISTRY, Registry
 from pam_control.core.supervisor import SUPERVISOR_PARAMS
@@ -25,6 +26,7 @@ def node_params(registry: Registry = REGISTRY) -> tuple[ParamSpec, ...]:
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("joint_name", "pam_joint", "Joint to control in joint_states and reference "
               "(config/joint.yaml, shared by every node)", read_only=True),
+    *JOINT_PRESSURE_PARAMS,  # pressure_command = ambient + P0 + dP (config/joint.yaml)
     ParamSpec("sample_timeout", 0.1, "ERROR on /diagnostics when no joint_states arrived "
               "for this long after the first", units="s", range=(0.01, 10.0)),
     ParamSpec("latency_warn", 0.002, "WARN on /diagnostics when the p99 sample->command "

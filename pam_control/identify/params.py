@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from pam_control.core.arx import TABLE1_A, TABLE1_B
+from pam_control.core.joint import JOINT_PRESSURE_PARAMS
 from pam_control.core.params import ParamSpec, flatten_params
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA
 from pam_control.identify.analysis import AnalysisConfig
@@ -36,6 +37,7 @@ def _coefficients(name: str) -> Any:
 _RO = {"read_only": True}
 IDENTIFY_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("joint_name", "pam_joint", "joint to read in joint_states", **_RO),
+    *JOINT_PRESSURE_PARAMS,  # pressure_command = ambient + P0 + dP (config/joint.yaml)
     ParamSpec("sample_period", 0.005, "sampling period T of the angle sensor", units="s",
               range=(5e-4, 1.0), **_RO),
     ParamSpec("experiment.operating_point", 0.0, "dP about which the joint is excited "
@@ -81,8 +83,9 @@ IDENTIFY_PARAMS: tuple[ParamSpec, ...] = (
               range=(0.0, 0.25), **_RO),
     ParamSpec("analysis.max_lag", 0.2, "lag search range", units="s", range=(0.0, 1.0),
               **_RO),
-    ParamSpec("analysis.use_pressures", True, "identify the regulators from valve/pressures "
-              "when the valve module reports them", **_RO),
+    ParamSpec("analysis.use_pressures", True, "identify the regulators from the measured "
+              "valve/muscle_1/pressure, valve/muscle_2/pressure when the valve module reports "
+              "them", **_RO),
     ParamSpec("output.dir", "out/identify", "directory of report.md, figures, result.json "
               "and the parameter file", **_RO),
     ParamSpec("output.params_file", "", "parameter file path; empty = <output.dir>/"

@@ -8,7 +8,9 @@ driver reports as applied, the start-up and sample-gap supervision, the ``/diagn
 status and the analysis of the recorded excitation.
 
 Units: stamps in ns (ROS time), times in s from the first sample, angles in deg and ΔP in
-kPa inside (Table 1's), SI on the topics (rad, Pa): conversions happen here, once.
+kPa inside (Table 1's), SI on the topics (rad, Pa absolute: ``pressure_command`` and
+``valve/applied`` carry muscle 1's set pressure ambient + P0 + ΔP, ``valve/muscle_i/pressure``
+the measured ones, :mod:`pam_control.core.joint`): conversions happen here, once.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.core.joint import command_pressure, delta_pressure, pressure_joint
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
 from pam_control.identify.analysis import IdentificationResult, identify, make_dataset
 from pam_control.identify.design import ABORTED, EXCITE, SETTLE, Experiment
@@ -35,16 +38,18 @@ WATCHDOG_S = 0.02
 """The valve driver's command watchdog [s]: after it, its safe state ΔP = 0 is in effect."""
 MIN_ANALYSED_SAMPLES = 50
 """Fewest excitation samples worth analysing."""
+PENDING_PRESSURES = 64
+"""Measured pressures of one muscle kept while the other muscle's of that stamp is awaited."""
 
 
 def applied_commands(t: Sequence[float], u: Sequence[float], t0_ns: int,
                      applied: Mapping[int, float], dt: float) -> list[float]:
     """Return the ΔP [kPa] in effect after each sample, from what the valve driver wrote.
 
-    A command the driver accepted is reported on ``valve/setpoints`` with its sample's stamp.
+    A command the driver accepted is reported on ``valve/applied`` with its sample's stamp.
     One it rejected (stale after a stall of the machine) left the previous setpoint in
     effect; after the driver's watchdog (4 samples without a command, :data:`WATCHDOG_S`)
-    its safe state ΔP = 0. Without any report at all (no ``valve/setpoints`` on the graph)
+    its safe state ΔP = 0. Without any report at all (no ``valve/applied`` on the graph)
     the sent commands are returned unchanged.
     """
     if not applied:
@@ -81,9 +86,10 @@ class Session:
     experiment : Experiment
         The experiment (its record holds every sample and command).
     pressures : list of tuple
-        ``(t [s], (P1 - P2)/2 [kPa])`` from ``valve/pressures``.
+        ``(t [s], (P1 - P2)/2 [kPa])`` from ``valve/muscle_1/pressure`` and
+        ``valve/muscle_2/pressure`` (paired by stamp: one module status).
     applied : dict
-        ``stamp [ns] -> ΔP [kPa]`` the valve driver accepted and wrote (``valve/setpoints``).
+        ``stamp [ns] -> ΔP [kPa]`` the valve driver accepted and wrote (``valve/applied``).
     start_error : str
         Why the run could not start (empty if it did or may still).
     """
@@ -91,6 +97,8 @@ class Session:
     def __init__(self, params: Mapping[str, Any], now: float) -> None:
         self.params = dict(params)
         self.experiment = Experiment(experiment_config(self.params))
+        self.joint = pressure_joint(self.params)  # joint.p0, joint.ambient_pressure
+        self._pending: dict[int, list[float]] = {}
         self.pressures: list[tuple[float, float]] = []
         self.applied: dict[int, float] = {}
         self.commands_not_applied = 0
@@ -125,7 +133,10 @@ class Session:
 
     def sample(self, names: Sequence[str], positions: Sequence[float], stamp_ns: int,
                now: float) -> float | None:
-        """Step the experiment on a ``joint_states`` sample; return the ΔP [Pa] to command.
+        """Step the experiment on a ``joint_states`` sample; return the ``pressure_command``.
+
+        That is muscle 1's absolute set pressure ambient + P0 + ΔP [Pa]
+        (:func:`~pam_control.core.joint.command_pressure`).
 
         None: nothing to command (not started, finished, joint missing, non-finite angle).
         """
@@ -145,18 +156,27 @@ class Session:
             u = self.experiment.step((stamp_ns - self.t0_ns) * 1e-9, theta * DEG_PER_RAD)
         except ValueError:
             return None
-        return u * PA_PER_KPA
+        return command_pressure(u * PA_PER_KPA, self.joint)
 
-    def pressure(self, stamp_ns: int, effort: Sequence[float]) -> None:
-        """Keep a ``valve/pressures`` reading (``effort`` = P1, P2 [Pa])."""
-        if self.t0_ns is not None and len(effort) >= 2:
+    def pressure(self, stamp_ns: int, muscle: int, p_abs: float) -> None:
+        """Keep a ``valve/muscle_<muscle>/pressure`` reading (``muscle`` 1 or 2, [Pa absolute]).
+
+        Both muscles' readings of one stamp make one :attr:`pressures` entry.
+        """
+        if self.t0_ns is None or muscle not in (1, 2):
+            return
+        pair = self._pending.setdefault(stamp_ns, [math.nan, math.nan])
+        pair[muscle - 1] = p_abs
+        if math.isfinite(pair[0]) and math.isfinite(pair[1]):
+            del self._pending[stamp_ns]
             self.pressures.append(((stamp_ns - self.t0_ns) * 1e-9,
-                                   0.5 * (effort[0] - effort[1]) * KPA_PER_PA))
+                                   0.5 * (pair[0] - pair[1]) * KPA_PER_PA))
+        elif len(self._pending) > PENDING_PRESSURES:
+            del self._pending[min(self._pending)]
 
-    def setpoint(self, stamp_ns: int, effort: Sequence[float]) -> None:
-        """Keep a ``valve/setpoints`` report (``effort`` = written P1, P2 [Pa])."""
-        if len(effort) >= 2:
-            self.applied[stamp_ns] = 0.5 * (effort[0] - effort[1]) * KPA_PER_PA
+    def applied_command(self, stamp_ns: int, p1_abs: float) -> None:
+        """Keep a ``valve/applied`` report (the applied command, P1 [Pa absolute])."""
+        self.applied[stamp_ns] = delta_pressure(p1_abs, self.joint) * KPA_PER_PA
 
     # --- supervision ----------------------------------------------------------------------------
     def supervise(self, now: float, subscribers: int, publishers: int) -> None:

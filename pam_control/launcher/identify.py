@@ -3,8 +3,10 @@
 Alone it identifies whatever ``valve_driver`` and ``angle_sensor`` are on the graph (a real
 rig); with ``--fake-rig`` / ``--preset NAME`` it also runs fake_hardware, valve_driver and
 angle_sensor in this process (python-can's in-process bus connects buses inside one process
-only), composed with the graph launcher's arguments. ``--offline`` runs the same experiment
-on the rig model without ROS. Details: ``msg_docs/identify.md``.
+only), composed with the graph launcher's arguments. The identify node reads the joint
+description ``config/joint.yaml`` (joint name, ``joint.p0``, ``joint.ambient_pressure``) before
+the user's ``--ros-args``. ``--offline`` runs the same experiment on the rig model without
+ROS. Details: ``msg_docs/identify.md``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from pam_control.identify.cli import parse_args, rig_description, run_offline, usage
-from pam_control.launcher.config import NODE_CLASSES, RunConfig
+from pam_control.launcher.config import JOINT_FILE, NODE_CLASSES, RunConfig, config_file
 from pam_control.nodes.identify import NODE_NAME, Identify
 
 __all__ = ["fake_rig_nodes", "finish_run", "main"]
@@ -97,7 +99,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if opts.offline:
         return run_offline(opts.preset, opts.rig_seed, opts.ros_args[1:])
     context = Context()
-    rclpy.init(args=["identify", *opts.ros_args], context=context,
+    joint = ["--ros-args", "--params-file", str(config_file(JOINT_FILE))]  # the user's win
+    rclpy.init(args=["identify", *joint, *opts.ros_args], context=context,
                signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     _stop.clear()

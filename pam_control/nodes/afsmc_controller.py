@@ -6,8 +6,10 @@ Event-driven: the ``joint_states`` callback is the loop. For the sample :math:`y
 window, supervises the sample (gaps, resynchronisation, re-entry, plausibility, protective
 stops) and steps the active mode of the controller registry (:mod:`pam_control.core.registry`;
 by default the rig-matched receding-horizon AFSMC, ``mode: afsmc`` is the paper's law; degrees
-and kPa); the node publishes :math:`\Delta P_k` [Pa] on
-``pressure_command`` with the sample's stamp before anything else. State (``~/state``) and
+and kPa); the node publishes :math:`\Delta P_k` on ``pressure_command`` as muscle 1's absolute
+set pressure :math:`p_{amb} + P_0 + \Delta P_k` [Pa] (``joint.p0``, ``joint.ambient_pressure``
+of ``config/joint.yaml``; the valve driver applies Eq. 1) with the sample's stamp before
+anything else. State (``~/state``) and
 ``/diagnostics`` (1 Hz) follow. See ``msg_docs/afsmc_controller.md``.
 """
 
@@ -26,7 +28,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from pam_control.core.controller_params import node_params
-from pam_control.core.joint import joint_index
+from pam_control.core.joint import delta_pressure, joint_index, pressure_joint
 from pam_control.core.metrics import LatencyRing
 from pam_control.core.params import ParamSpec
 from pam_control.core.reference_window import WindowStore, window_from_trajectory
@@ -74,6 +76,8 @@ class AfsmcController(Node):
                                      cross_check=self._cross_check, on_change=self._on_params)
         p = self.params.values
         self._joint = p["joint_name"]
+        self._pressures = pressure_joint(p)  # joint.p0, joint.ambient_pressure (read-only)
+        self._p1_at_zero = self._pressures.ambient_pressure + self._pressures.p0
         self._period_ns = round(p["sample_period"] * 1e9)
         self._windows = WindowStore(depth=3)
         self.loop = ControlLoop(self._bank.build_all(p, p["mode"]), supervisor_config(p),
@@ -142,7 +146,7 @@ class AfsmcController(Node):
         if tick.kind != SKIP:
             cmd = self._cmd
             cmd.header.stamp = stamp
-            cmd.fluid_pressure = tick.u * PA_PER_KPA
+            cmd.fluid_pressure = self._p1_at_zero + tick.u * PA_PER_KPA  # command_pressure
             self._cmd_pub.publish(cmd)
             latency = self._clock.now().nanoseconds - t_ns
             self._cost.add(time.perf_counter_ns() - t_enter)
@@ -173,10 +177,11 @@ class AfsmcController(Node):
             self.loop.valve_feedback(math.nan, tracking=True)
 
     def _on_applied(self, msg: FluidPressure) -> None:
-        """Take what the valves applied [Pa]; while not tracking, the loop continues from it."""
+        """Take what the valves applied (P1 absolute [Pa]); while not tracking, go on from it."""
         self._valve_rx = time.monotonic()
         if not self._valve_tracking:
-            self.loop.valve_feedback(msg.fluid_pressure * KPA_PER_PA, tracking=False)
+            self.loop.valve_feedback(delta_pressure(msg.fluid_pressure, self._pressures)
+                                     * KPA_PER_PA, tracking=False)
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:

@@ -2,7 +2,9 @@
 
 Hosts ``RealtimeRig(RigModel(load_preset(preset, rig_overrides), seed))`` (wall-clock
 co-simulation) and the valve and ADC module emulators on the ``can.*`` bus, served by one
-thread of their own. Publishes the rig's true state on ``~/true_state`` for tests and plots.
+thread of their own. Publishes the joint's true angle and speed on ``~/true_state`` for tests
+and plots (a ``JointState`` of ``joint_name``: position, velocity, no effort); the true muscle
+pressures and the load mass are ``/diagnostics`` values.
 python-can's ``virtual`` bus connects buses inside one process only, so on it this node must
 share a process with ``valve_driver`` and ``angle_sensor`` (bringup composes them).
 Details and the ``~/true_state`` layout: ``msg_docs/fake_hardware.md``.
@@ -36,8 +38,7 @@ from pam_control.rig.physics import RigModel
 from pam_control.rig.presets import PRESET_NAMES, check_value, load_preset
 
 DESCRIPTION = ("Simulated PAM rig (rig presets) behind emulated CAN valve and ADC modules; "
-               "publishes ~/true_state.")
-TRUE_STATE_NAMES = ["pam_joint", "muscle_1", "muscle_2", "load"]
+               "publishes the joint's true angle and speed on ~/true_state.")
 
 
 def parse_overrides(text: str) -> dict[str, Any]:
@@ -68,6 +69,8 @@ def _check_overrides(text: str) -> str | None:
 
 
 PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("joint_name", "pam_joint", "joint name of ~/true_state (config/joint.yaml)",
+              read_only=True),
     ParamSpec("preset", "paper", "rig preset of config/rig_presets.yaml", choices=PRESET_NAMES,
               read_only=True),
     ParamSpec("rig_overrides", "", "YAML/JSON mapping of RigParams fields (SI) applied over the "
@@ -129,9 +132,7 @@ class FakeHardware(Node):
         self._bus: can.BusABC | None = open_can_bus(p.values)
         self.host = DeviceHost.for_plant(self._bus, self.rig, cfg, p["valve_fallback_ramp"])
         self.host.start()
-        self._radius = params.pulley_radius
-        self._msg = JointState(name=TRUE_STATE_NAMES, position=[0.0] * 4, velocity=[0.0] * 4,
-                               effort=[0.0] * 4)
+        self._msg = JointState(name=[p["joint_name"]], position=[0.0], velocity=[0.0])
         self._pub = self.create_publisher(JointState, "~/true_state", QOS_STREAM)
         self._timer = None
         if p["true_state_period"] > 0.0:
@@ -155,12 +156,7 @@ class FakeHardware(Node):
         s = self.rig.true_state(at=time.monotonic())
         m = self._msg
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(ros_ns, 1_000_000_000)
-        rw = self._radius * s["omega"]
-        m.position[0], m.position[1], m.position[2], m.position[3] = (
-            s["theta"], s["contraction1"], s["contraction2"], s["load_mass"])
-        m.velocity[0], m.velocity[1], m.velocity[2] = s["omega"], rw, -rw
-        m.effort[0], m.effort[1], m.effort[2] = (
-            self._radius * (s["force1"] - s["force2"]), s["p1"], s["p2"])
+        m.position[0], m.velocity[0] = s["theta"], s["omega"]
         self._pub.publish(m)
 
     def shutdown_safely(self) -> None:
@@ -189,7 +185,8 @@ class FakeHardware(Node):
         state = self.rig.true_state()
         valve = self.host.find(ValveModuleEmulator)
         values: dict[str, Any] = {
-            "theta_rad": state["theta"], "p1_pa": state["p1"], "p2_pa": state["p2"],
+            "theta_rad": state["theta"], "omega_rad_s": state["omega"],
+            "p1_gauge_pa": state["p1"], "p2_gauge_pa": state["p2"],
             "load_mass_kg": state["load_mass"], "at_end_stop": state["at_end_stop"],
             "late_events": state["late_events"], "max_lateness_s": state["max_lateness"],
             "valve_nmt_state": valve.state, "valve_rpdo_timeouts": valve.timeouts,

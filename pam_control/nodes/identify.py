@@ -1,8 +1,10 @@
 r"""identify: identify the joint through the graph and write the controller's model.
 
-One ``pressure_command`` (ΔP [Pa], stamped with the sample it answers) per ``joint_states``
-sample, event-driven as ``afsmc_controller`` does, through the unchanged ``valve_driver``;
-``valve/pressures`` give the regulators' dead time and lag. The run (experiment,
+One ``pressure_command`` (muscle 1's absolute set pressure ambient + P0 + ΔP [Pa], stamped
+with the sample it answers) per ``joint_states`` sample, event-driven as ``afsmc_controller``
+does, through the unchanged ``valve_driver``; ``valve/applied`` says what it applied and
+``valve/muscle_1/pressure``, ``valve/muscle_2/pressure`` give the regulators' dead time and
+lag. The run (experiment,
 supervision, analysis, outputs) is the pure :class:`pam_control.identify.session.Session`
 (parameters :mod:`~pam_control.identify.params`, command line
 :mod:`~pam_control.identify.cli`); this module is its ROS shell. The console script, which with
@@ -58,14 +60,15 @@ class Identify(Node):
         self._pub = self.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
         self._sub = self.create_subscription(JointState, "joint_states", self._on_sample,
                                              QOS_CONTROL)
-        self._psub = None
+        self._psubs = []
         if self._params["analysis.use_pressures"]:
-            self._psub = self.create_subscription(
-                JointState, "valve/pressures",
-                lambda m: self.session.pressure(_stamp_ns(m), m.effort), QOS_STREAM)
+            self._psubs = [self.create_subscription(
+                FluidPressure, f"valve/muscle_{i}/pressure",
+                lambda m, i=i: self.session.pressure(_stamp_ns(m), i, m.fluid_pressure),
+                QOS_STREAM) for i in (1, 2)]
         self._ssub = self.create_subscription(
-            JointState, "valve/setpoints",
-            lambda m: self.session.setpoint(_stamp_ns(m), m.effort), QOS_STREAM)
+            FluidPressure, "valve/applied",
+            lambda m: self.session.applied_command(_stamp_ns(m), m.fluid_pressure), QOS_STREAM)
         self._timer = self.create_timer(SUPERVISION_PERIOD, self._supervise,
                                         clock=steady_clock())
         self._diag = Diagnostics(self, self._fill)
@@ -88,11 +91,11 @@ class Identify(Node):
             cfg = s.experiment.cfg
             self.get_logger().info(f"valve driver connected: starting ({cfg.duration:g} s "
                                    f"of excitation, envelope +/-{cfg.envelope:.1f} deg)")
-        dp = s.sample(msg.name, msg.position, _stamp_ns(msg), time.monotonic())
-        if dp is None:
+        p1_abs = s.sample(msg.name, msg.position, _stamp_ns(msg), time.monotonic())
+        if p1_abs is None:
             return
         self._msg.header.stamp = msg.header.stamp
-        self._msg.fluid_pressure = dp
+        self._msg.fluid_pressure = p1_abs
         self._pub.publish(self._msg)
         self._log_transitions()
 

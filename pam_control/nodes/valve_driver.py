@@ -1,6 +1,13 @@
-r"""valve_driver: ``pressure_command`` (ΔP) -> Eq. 1 -> the valve module's set pressures over CAN.
+r"""valve_driver: ``pressure_command`` (P1 absolute) -> Eq. 1 -> the valve module over CAN.
 
 .. math:: P_1 = P_0 + \Delta P, \qquad P_2 = P_0 - \Delta P \qquad (1)
+
+``pressure_command`` carries muscle 1's absolute set pressure
+:math:`P_{1,abs} = p_{amb} + P_0 + \Delta P` (``sensor_msgs/FluidPressure``); :math:`P_0` and
+:math:`p_{amb}` are the joint description's ``joint.p0`` and ``joint.ambient_pressure``
+(``config/joint.yaml``). ``valve/applied`` reports the applied command the same way and
+``valve/muscle_1/pressure``, ``valve/muscle_2/pressure`` the module's measured pressures,
+absolute.
 
 The rig's last line of defence (one owner, refusals, watchdog hold, controlled stops). All but
 ROS is pure: :class:`pam_control.canbus.valve_driver_core.ValveDriverCore` (logic and CAN
@@ -16,7 +23,7 @@ from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
-from sensor_msgs.msg import FluidPressure, JointState
+from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -30,7 +37,12 @@ from pam_control.canbus.valve_guard import (
     OwnerLock,
     ValveGuard,
 )
-from pam_control.canbus.valve_params import VALVE_DRIVER_PARAMS, cross_check, guard_config
+from pam_control.canbus.valve_params import (
+    VALVE_DRIVER_PARAMS,
+    cross_check,
+    guard_config,
+    removed_params_error,
+)
 from pam_control.core.params import ParamSpec
 from pam_control.nodes.can_params import can_config, can_config_error, can_param_specs, open_can_bus
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
@@ -39,12 +51,14 @@ from pam_control.nodes.params import ParameterTable
 from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, steady_clock
 from pam_control.nodes.runtime import run_node
 
-DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command from its one "
-               "owner and writes the valve module over CAN; refusals, watchdog hold and "
-               "controlled (speed-limited) stops to the safe state.")
+DESCRIPTION = ("Takes pressure_command (muscle 1's absolute set pressure ambient + P0 + dP) "
+               "from its one owner, applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) and writes the "
+               "valve module over CAN; refusals, watchdog hold and controlled (speed-limited) "
+               "stops to the safe state.")
 POLL_PERIOD = 0.01
 """Period [s] of draining received frames, heartbeat/owner checks and refreshing a held state."""
-MUSCLES = ["muscle_1", "muscle_2"]
+MEASURED = ("valve/muscle_1/pressure", "valve/muscle_2/pressure")
+"""The module's measured pressures, absolute (one ``FluidPressure`` topic per muscle)."""
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
 PARAMS: tuple[ParamSpec, ...] = (*VALVE_DRIVER_PARAMS, *can_param_specs())
@@ -64,6 +78,9 @@ class ValveDriver(ReleasingLifecycleNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("valve_driver", **kwargs)
+        removed = removed_params_error(getattr(self, "_parameter_overrides", {}))
+        if removed:  # rcl would ignore them silently
+            raise ValueError(f"{self.get_name()}: invalid parameters: {removed}")
         self._params = p = ParameterTable(self, PARAMS, _cross_check)
         # every non-read-only parameter is a safety setting: changes only while unconfigured
         self.add_on_set_parameters_callback(self._configure_time_only)
@@ -80,8 +97,8 @@ class ValveDriver(ReleasingLifecycleNode):
                                      p["latency_window"])
         self._diag = Diagnostics(self, self._fill, hardware_id=(
             f"{p['can.interface']}:{p['can.channel']}/node {p['can.valve_node_id']:#x}"))
-        self._sp_msg = JointState(name=MUSCLES, effort=[0.0, 0.0])
-        self._pr_msg = JointState(name=MUSCLES, effort=[0.0, 0.0])
+        self._ambient = p["joint.ambient_pressure"]
+        self._pr_msgs = (FluidPressure(), FluidPressure())  # variance 0: unknown
         self._ap_msg = FluidPressure()
         if p["autostart"]:
             self.autostart()
@@ -151,23 +168,21 @@ class ValveDriver(ReleasingLifecycleNode):
 
     # --- DriverIO: what the core asks of the node ---------------------------------------------
     def publish_written(self, p1: float, p2: float, stamp: Any) -> None:
-        """Publish ``valve/setpoints`` and ``valve/applied`` (then ``valve/state``)."""
-        sp, ap = self._sp_msg, self._ap_msg
-        sp.header.stamp = ap.header.stamp = stamp if stamp is not None \
-            else self._clock.now().to_msg()
-        sp.effort[0], sp.effort[1] = p1, p2
-        ap.fluid_pressure = 0.5 * (p1 - p2)
+        """Publish ``valve/applied`` (the applied command as P1 absolute; then ``valve/state``)."""
+        ap = self._ap_msg
+        ap.header.stamp = stamp if stamp is not None else self._clock.now().to_msg()
+        ap.fluid_pressure = self._core.guard.applied_command
         if self._out:
-            self._out["valve/setpoints"].publish(sp)
             self._out["valve/applied"].publish(ap)
         self.publish_state()
 
     def publish_pressures(self, stamp_ns: int, p1: float, p2: float) -> None:
-        """Publish ``valve/pressures``."""
-        m = self._pr_msg
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        m.effort[0], m.effort[1] = p1, p2
-        self._out["valve/pressures"].publish(m)
+        """Publish ``valve/muscle_1/pressure``, ``valve/muscle_2/pressure`` (absolute)."""
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        for name, m, gauge in zip(MEASURED, self._pr_msgs, (p1, p2), strict=True):
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+            m.fluid_pressure = self._ambient + gauge
+            self._out[name].publish(m)
 
     def publish_state(self) -> None:
         """Publish ``valve/state`` if the label changed."""
@@ -210,8 +225,8 @@ class ValveDriver(ReleasingLifecycleNode):
         except (CanBusError, ValueError) as exc:
             self._diag.fault("bus_open", str(exc), ERROR)
             return _FAILURE
-        self._out = {name: self.create_lifecycle_publisher(JointState, name, QOS_STREAM)
-                     for name in ("valve/setpoints", "valve/pressures")}
+        self._out = {name: self.create_lifecycle_publisher(FluidPressure, name, QOS_STREAM)
+                     for name in MEASURED}
         self._out["valve/applied"] = self.create_publisher(FluidPressure, "valve/applied",
                                                            QOS_STREAM)
         self._out["valve/state"] = self.create_publisher(String, "valve/state", QOS_LATCHED)
@@ -223,8 +238,7 @@ class ValveDriver(ReleasingLifecycleNode):
         self._stop_timer.cancel()
         lifecycle_pub = self.destroy_lifecycle_publisher
         self._entities = [
-            (lifecycle_pub, self._out["valve/setpoints"]),
-            (lifecycle_pub, self._out["valve/pressures"]),
+            *((lifecycle_pub, self._out[name]) for name in MEASURED),
             (self.destroy_publisher, self._out["valve/applied"]),
             (self.destroy_publisher, self._out["valve/state"]),
             (self.destroy_subscription, sub), (self.destroy_timer, self._stop_timer),

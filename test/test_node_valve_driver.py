@@ -1,5 +1,9 @@
 """valve_driver in-process: Eq. 1 on the frames, applied-command feedback and fault injection.
 
+``pressure_command``, ``valve/applied`` and ``valve/muscle_i/pressure`` carry absolute
+pressures (``FluidPressure``'s definition): the command is muscle 1's set pressure
+ambient + P0 + ΔP; the tests think in ΔP and :meth:`Rig.command` converts.
+
 Each fault test drives a real ValveDriver node (rclpy, in-process) against an emulated valve
 module; the fault tests put the rig physics (``RealtimeRig``) behind the module and sample its
 *true* joint speed from a thread, so the speed bound of the controlled stop is measured on the
@@ -24,10 +28,12 @@ from pam_control.canbus.bus import open_bus
 from pam_control.canbus.codec import CanConfig, decode_valve_setpoints
 from pam_control.canbus.devices import ValveModuleEmulator
 from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA
+from pam_control.core.joint import AMBIENT_PA
 
 CFG = CanConfig()
 RPDO = CFG.valve_rpdo_id
 P0 = 200e3
+AMB = AMBIENT_PA
 SPEED_LIMIT = 30.0  # deg/s: the driver's default stop_max_speed
 # Real-time bound on the measured joint speed: the offline test (test_valve_ramp) shows
 # < 30 deg/s with writes every 5 ms, and 26-30 deg/s are measured here on a quiet machine. An
@@ -88,7 +94,7 @@ class Rig:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
-        from sensor_msgs.msg import FluidPressure, JointState
+        from sensor_msgs.msg import FluidPressure
         from std_msgs.msg import String
 
         from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM
@@ -118,15 +124,13 @@ class Rig:
         self.node = ctx_node = rclpy.create_node(f"tester_{uuid.uuid4().hex[:6]}", context=ctx,
                                                  namespace="pam")
         self.pub = ctx_node.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
-        self.setpoints: list[Any] = []
-        self.pressures: list[Any] = []
+        self.pressures: dict[int, list[Any]] = {1: [], 2: []}  # valve/muscle_i/pressure
         self.applied: list[Any] = []
         self.states: list[str] = []
         self.diags: list[Any] = []
-        ctx_node.create_subscription(JointState, "valve/setpoints", self.setpoints.append,
-                                     QOS_STREAM)
-        ctx_node.create_subscription(JointState, "valve/pressures", self.pressures.append,
-                                     QOS_STREAM)
+        for i, got in self.pressures.items():
+            ctx_node.create_subscription(FluidPressure, f"valve/muscle_{i}/pressure", got.append,
+                                         QOS_STREAM)
         ctx_node.create_subscription(FluidPressure, "valve/applied", self.applied.append,
                                      QOS_STREAM)
         ctx_node.create_subscription(String, "valve/state", lambda m: self.states.append(m.data),
@@ -147,12 +151,17 @@ class Rig:
                    for s in self.diags)
 
     def command(self, dp: float, age: float = 0.0, stamp_ns: int | None = None,
-                pub: Any = None) -> None:
+                pub: Any = None, p0: float = P0) -> None:
+        """Publish the pressure_command of ``dp``: ambient + ``p0`` + dp [Pa absolute]."""
+        self.command_abs(AMB + p0 + dp, age, stamp_ns, pub)
+
+    def command_abs(self, p1_abs: float, age: float = 0.0, stamp_ns: int | None = None,
+                    pub: Any = None) -> None:
         msg = self.FluidPressure()
         ns = self.node.get_clock().now().nanoseconds - int(age * 1e9)
         ns = ns if stamp_ns is None else stamp_ns
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        msg.fluid_pressure = dp
+        msg.fluid_pressure = p1_abs
         (pub or self.pub).publish(msg)
 
     def stream(self, dp: float, duration: float, period: float = 0.005) -> float:
@@ -260,16 +269,16 @@ def test_eq1_on_the_frames_and_the_applied_feedback(make_rig: Any) -> None:
     assert rig.settle(lambda: rig.driver.accepted == 1)
     stamp_ns = rig.node.get_clock().now().nanoseconds
     rig.command(-200e3, stamp_ns=stamp_ns)  # the limit itself: P1 = p_min, P2 = p_max
-    assert rig.settle(lambda: rig.driver.accepted == 2 and rig.setpoints
-                      and list(rig.setpoints[-1].effort) == [0.0, 400e3])
+    assert rig.settle(lambda: rig.driver.accepted == 2)
     written = [(p1, p2) for _, p1, p2 in rig.frames()]
     assert (250e3, 150e3) in written and (0.0, 400e3) in written
     assert written.index((250e3, 150e3)) < written.index((0.0, 400e3))
-    assert list(rig.setpoints[-1].name) == ["muscle_1", "muscle_2"]
-    # valve/applied: the applied dP with the command's own stamp; valve/state: tracking
-    assert rig.settle(lambda: any(m.fluid_pressure == -200e3 for m in rig.applied))
-    msg = next(m for m in rig.applied if m.fluid_pressure == -200e3)
+    # valve/applied: the applied command as sent (P1 absolute = ambient + P0 + dP: ambient for
+    # P1 = 0 gauge) with the command's own stamp; valve/state: tracking
+    assert rig.settle(lambda: any(m.fluid_pressure == AMB for m in rig.applied))
+    msg = next(m for m in rig.applied if m.fluid_pressure == AMB)
     assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == stamp_ns
+    assert AMB + P0 + 50e3 in [m.fluid_pressure for m in rig.applied]
     assert rig.settle(lambda: rig.states and rig.states[-1] == "tracking")
     assert rig.states[0] in ("idle", "tracking")  # latched: the newest state on joining
     assert rig.driver.latency_samples_ns().size == 2
@@ -298,15 +307,67 @@ def test_measured_pressures_and_heartbeat(make_rig: Any) -> None:
     rig = make_rig()
     sync = can.Message(arbitration_id=CFG.sync_id, data=b"\x01", is_extended_id=False)
     deadline = time.monotonic() + 2.0
-    while not rig.pressures and time.monotonic() < deadline:
+    while not all(rig.pressures.values()) and time.monotonic() < deadline:
         rig.sniffer.send(sync)
         spin_for(rig.executor, 0.02)
-    assert rig.pressures and list(rig.pressures[-1].effort) == [201e3, 199e3]
+    # the module's gauge 201/199 kPa, absolute on the topics, one stamp for both muscles
+    m1, m2 = rig.pressures[1][-1], rig.pressures[2][-1]
+    assert (m1.fluid_pressure, m2.fluid_pressure) == (AMB + 201e3, AMB + 199e3)
+    assert m1.header.stamp == m2.header.stamp and m1.variance == 0.0  # 0: unknown
     spin_for(rig.executor, 0.5)  # > heartbeat_timeout: the module's heartbeats keep it alive
     assert not rig.driver._module.lost
     rig.module.stop()  # the module dies
     assert rig.settle(lambda: any(s.level == b"\x02" and "heartbeat" in s.message
                                   for s in rig.diags), 2.0)
+
+
+def test_every_pressure_on_the_topics_is_absolute_ambient_plus_p0_plus_dp(make_rig: Any) -> None:
+    """valve/applied = ambient + P0 + applied dP (>= 0, a pressure); P2 follows from Eq. 1."""
+    rig = make_rig()
+    dps = (-200e3, -60e3, 0.0, 35e3, 200e3)
+    for k, dp in enumerate(dps):
+        rig.command(dp)
+        assert rig.settle(lambda k=k: rig.driver.accepted == k + 1)
+    assert rig.settle(lambda: len({m.fluid_pressure for m in rig.applied}) >= len(dps))
+    values = [m.fluid_pressure for m in rig.applied]
+    assert all(v >= 0.0 for v in values) and min(values) == AMB  # P1 = p_min = 0 gauge
+    assert {AMB + P0 + dp for dp in dps} <= set(values)
+    written = [(p1, p2) for _, p1, p2 in rig.frames()]
+    assert all((P0 + dp, P0 - dp) in written for dp in dps)  # Eq. 1 of the derived dP
+
+
+def test_a_gauge_or_sub_ambient_command_is_refused_in_absolute_pa(make_rig: Any) -> None:
+    """A dP or a gauge pressure sent as the command is below ambient + p_min: refused, stop."""
+    rig = make_rig()
+    rig.command(10e3)
+    assert rig.settle(lambda: rig.driver.accepted == 1)
+    rig.command_abs(10e3)  # today's dP of 10 kPa on the wire: 10 kPa absolute = near vacuum
+    assert rig.settle(lambda: rig.driver._guard.latched is not None)
+    assert rig.driver.accepted == 1 and rig.driver.refused == 1
+    assert rig.settle(lambda: rig.diag_says("refused_range", "10000 Pa absolute",
+                                            f"[{AMB:g}, {AMB + 2 * P0:g}] Pa absolute",
+                                            level=b"\x02"), 2.0)
+    assert not any(p1 < 200e3 - 1.0 for _, p1, _ in rig.frames())  # never applied
+
+
+def test_p0_is_the_joint_descriptions_and_the_old_parameter_is_refused(
+        make_rig: Any, ros_context: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    from pam_control.nodes.valve_driver import ValveDriver
+
+    rig = make_rig(**{"joint.p0": 180e3, "can.valve_safe_pa": 180e3})
+    rig.frames()
+    rig.command(0.0, p0=180e3)  # ambient + 180 kPa
+    assert rig.settle(lambda: rig.driver.accepted == 1)
+    rig.command(20e3, p0=180e3)  # (QOS_CONTROL keeps the newest command only)
+    assert rig.settle(lambda: rig.driver.accepted == 2)
+    written = [(p1, p2) for _, p1, p2 in rig.frames()]
+    assert (180e3, 180e3) in written and (200e3, 160e3) in written  # Eq. 1 about 180 kPa
+    assert (P0, P0) not in written and (220e3, 180e3) not in written  # never the default's
+    assert rig.settle(lambda: AMB + 200e3 in [m.fluid_pressure for m in rig.applied])
+    with pytest.raises(ValueError, match="'p0' was removed.*joint.p0"):
+        ValveDriver(context=ros_context, parameter_overrides=[Parameter("p0", value=180e3)])
 
 
 def test_vent_needs_the_module_fallback_to_agree(ros_context: Any) -> None:
@@ -543,7 +604,7 @@ def test_fault_run_time_loosening_is_refused(make_rig: Any, capfd: Any) -> None:
     d.trigger_cleanup()
     assert d.set_parameters([Parameter("command_timeout", value=0.05)])[0].successful
     bad = d.set_parameters([Parameter("p_min", value=300e3)])[0]  # still validated
-    assert not bad.successful and "p_min <= p0" in bad.reason
+    assert not bad.successful and "p_min <= joint.p0" in bad.reason
     assert "safety parameter command_timeout set to 0.05" in capfd.readouterr().err
     d.trigger_configure()
     d.trigger_activate()

@@ -53,6 +53,7 @@ class Rig:
         from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
 
         self.JointState = JointState
+        self.FluidPressure = FluidPressure
         # the paper's AFSMC (these tests compare the node with Eq. 16 sample by sample)
         overrides = [("mode", "afsmc"), *overrides]
         self.node = AfsmcController(
@@ -81,6 +82,9 @@ class Rig:
             and self.node._cmd_pub.get_subscription_count() > 0
             and self.node._state_pub.get_subscription_count() > 0), 5.0)
         self.origin = self.tester.get_clock().now().nanoseconds // T_NS * T_NS
+        # pressure_command is muscle 1's absolute set pressure: ambient + P0 + dP [Pa]
+        self.p1_zero = (self.node.get_parameter("joint.ambient_pressure").value
+                        + self.node.get_parameter("joint.p0").value)
 
     def _on_diag(self, msg) -> None:
         for status in msg.status:
@@ -112,7 +116,8 @@ class Rig:
             cmd = self.commands[-1]
             assert (cmd.header.stamp.sec, cmd.header.stamp.nanosec) == (
                 msg.header.stamp.sec, msg.header.stamp.nanosec)
-            return cmd.fluid_pressure
+            assert cmd.fluid_pressure > 0.0  # an absolute pressure (FluidPressure's definition)
+            return cmd.fluid_pressure - self.p1_zero  # the dP of the control law [Pa]
         spin_for(self.executor, 0.05)
         assert len(self.commands) == n
         return None
@@ -187,6 +192,36 @@ def run_samples(rig: Rig, core, store, k0: int, k1: int,
         assert y_now / DEG_PER_RAD == pytest.approx(
             0.3 * math.sin(2 * math.pi * (t_k - rig.origin) * 1e-9), abs=1e-7)
     return got
+
+
+def test_commands_are_absolute_about_the_joint_descriptions_p0(ros_context) -> None:
+    """joint.p0 / joint.ambient_pressure (config/joint.yaml) set the command's offset."""
+    r = Rig(ros_context, [("joint.p0", 150e3), ("joint.ambient_pressure", 90e3)])
+    try:
+        assert r.p1_zero == 240e3
+        core, store = reference_model(r)
+        got = run_samples(r, core, store, 0, 12)  # the dP the law computed, sample by sample
+        raw = [m.fluid_pressure for m in r.commands]
+        assert raw == pytest.approx([240e3 + u for u in got], rel=1e-12, abs=1e-9)
+        assert all(90e3 < p < 90e3 + 300e3 for p in raw)  # ambient + P0 +- |dP| <= P0
+    finally:
+        r.close()
+
+
+def test_valve_applied_is_taken_as_absolute_for_the_ride_through(rig: Rig) -> None:
+    """While the valves hold or ramp, valve/applied (P1 absolute) is the loop's applied dP."""
+    from std_msgs.msg import String
+
+    from pam_control.nodes.qos import QOS_LATCHED, QOS_STREAM
+
+    state = rig.tester.create_publisher(String, "valve/state", QOS_LATCHED)
+    applied = rig.tester.create_publisher(rig.FluidPressure, "valve/applied", QOS_STREAM)
+    assert spin_until(rig.executor, lambda: applied.get_subscription_count() > 0, 5.0)
+    state.publish(String(data="hold: watchdog"))
+    assert spin_until(rig.executor, lambda: rig.node._valve_state.startswith("hold"), 2.0)
+    applied.publish(rig.FluidPressure(fluid_pressure=rig.p1_zero + 30e3))
+    assert spin_until(rig.executor, lambda: rig.node.loop._u_applied is not None, 2.0)
+    assert rig.node.loop._u_applied == pytest.approx(30.0)  # kPa, the controller's units
 
 
 def test_one_command_per_sample_equals_core(rig: Rig) -> None:

@@ -42,12 +42,26 @@ def test_samples_run_the_experiment_in_si_and_times_from_the_first_stamp() -> No
                     k * T) for k in range(10)]
     assert s.experiment.record.t[0] == 0.0 and s.experiment.record.t[-1] == pytest.approx(9 * T)
     assert s.experiment.record.y[0] == pytest.approx(0.5)  # deg, of the named joint
-    assert dps == [u * 1e3 for u in s.experiment.record.u]  # kPa -> Pa on the topic
+    # on the topic: muscle 1's absolute set pressure ambient + P0 + dP [Pa]
+    assert dps == [101325.0 + 200e3 + u * 1e3 for u in s.experiment.record.u]
     assert s.sample(["pam_joint", "other"], [math.nan], t0 + 50_000_000, 0.05) is None
-    s.pressure(t0 + 10_000_000, [210e3, 190e3])
-    s.setpoint(t0 + 10_000_000, [205e3, 195e3])
+    amb = 101325.0
+    s.pressure(t0 + 10_000_000, 1, amb + 210e3)  # valve/muscle_1/pressure, absolute
+    assert s.pressures == []  # waits for muscle 2's of the same stamp
+    s.pressure(t0 + 15_000_000, 2, amb + 150e3)  # another stamp: not paired
+    s.pressure(t0 + 10_000_000, 2, amb + 190e3)
+    s.applied_command(t0 + 10_000_000, amb + 205e3)  # valve/applied: P1 absolute
     assert s.pressures == [(pytest.approx(0.01), pytest.approx(10.0))]
     assert s.applied == {t0 + 10_000_000: pytest.approx(5.0)}
+
+
+def test_the_joint_descriptions_p0_sets_the_commands_and_the_applied_dp() -> None:
+    s = session(**{"joint.p0": 150e3, "joint.ambient_pressure": 100e3})
+    assert s.start(publishers=1)
+    p1 = [s.sample(["pam_joint"], [0.0], k * 5_000_000, k * T) for k in range(5)]
+    assert p1 == [250e3 + u * 1e3 for u in s.experiment.record.u]
+    s.applied_command(0, 250e3 - 7e3)
+    assert s.applied == {0: pytest.approx(-7.0)}
 
 
 def test_samples_that_stop_abort_and_a_second_commander_ramps_out() -> None:

@@ -63,17 +63,19 @@ def test_true_state_layout_and_runtime_load(graph: Any) -> None:
     spin_for(executor, 0.5)
     assert 160.0 <= (len(states) - n0) / (time.monotonic() - t0) <= 210.0  # 200 Hz timer
     msg = states[-1]
-    assert list(msg.name) == ["pam_joint", "muscle_1", "muscle_2", "load"]
+    # the joint's true state only: no muscles, no load, nothing in effort (issue 14)
+    assert list(msg.name) == ["pam_joint"] and len(msg.position) == len(msg.velocity) == 1
+    assert len(msg.effort) == 0
     assert abs(msg.position[0]) < 1e-6 and abs(msg.velocity[0]) < 1e-6  # at rest, P0/P0
-    assert list(msg.effort[1:3]) == pytest.approx([200e3, 200e3])
-    assert msg.position[3] == 0.0
+    assert fake.rig.true_state()["load_mass"] == 0.0
     assert fake.set_parameters([Parameter("load_mass", value=5.0)])[0].successful
-    assert spin_until(executor, lambda: states[-1].position[3] == 5.0, 1.0)
+    assert fake.rig.true_state()["load_mass"] == 5.0
+    assert fake._fill()[2]["load_mass_kg"] == 5.0  # a /diagnostics value
     spin_for(executor, 0.2)
     assert states[-1].position[0] < -0.01  # the load sags the joint (gravity torque)
     assert not fake.set_parameters([Parameter("load_mass", value=-3.0)])[0].successful
     assert fake.set_parameters([Parameter("load_mass", value=-1.0)])[0].successful  # preset's
-    assert spin_until(executor, lambda: states[-1].position[3] == 0.0, 1.0)
+    assert fake.rig.true_state()["load_mass"] == 0.0
     executor.shutdown()
 
 
@@ -121,7 +123,9 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     pub = tester.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
     samples: list[tuple[int, float]] = []
     states: list[Any] = []
-    command = FluidPressure(fluid_pressure=30e3)
+    pressures: dict[int, list[float]] = {1: [], 2: []}
+    # pressure_command: muscle 1's absolute set pressure, ambient + P0 + 30 kPa
+    command = FluidPressure(fluid_pressure=101325.0 + 200e3 + 30e3)
 
     def on_sample(msg: JointState) -> None:  # the controller's job: one command per sample
         samples.append((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
@@ -132,6 +136,9 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     tester.create_subscription(JointState, "joint_states", on_sample, QOS_CONTROL)
     tester.create_subscription(JointState, "fake_hardware/true_state", states.append,
                                QOS_STREAM)
+    for i, got in pressures.items():
+        tester.create_subscription(FluidPressure, f"valve/muscle_{i}/pressure",
+                                   lambda m, got=got: got.append(m.fluid_pressure), QOS_STREAM)
     executor = _executor(executor_kind, graph.context, [fake, valve, sensor, tester])
     assert spin_until(executor, lambda: len(samples) >= 10, 3.0)
     n0, accepted0 = len(samples), valve.accepted
@@ -151,5 +158,7 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     theta = samples[-1][1]
     assert 0.15 < theta < 0.5
     assert states and states[-1].position[0] == pytest.approx(theta, abs=50 * RAD_PER_COUNT)
-    assert list(states[-1].effort[1:3]) == pytest.approx([230e3, 170e3], abs=1e3)
+    # the module's measured pressures, absolute: ambient + P0 +- dP
+    assert [pressures[1][-1], pressures[2][-1]] == pytest.approx(
+        [101325.0 + 230e3, 101325.0 + 170e3], abs=1e3)
     executor.shutdown()

@@ -76,3 +76,44 @@ def test_help_lists_every_parameter(name: str, capsys: pytest.CaptureFixture[str
     out = capsys.readouterr().out
     missing = [spec.name for spec in module.PARAMS if spec.name not in out]
     assert not missing, missing
+
+
+def test_joint_p0_of_the_joint_description_reaches_the_driver_and_the_controller(
+        tmp_path: Any, ros_context: Any) -> None:
+    """One source of P0: a user's joint.p0 changes the valve driver's Eq. 1 and the command."""
+    from pam_control.canbus.valve_params import guard_config
+    from pam_control.launcher.config import RunConfig
+    from pam_control.nodes.afsmc_controller import AfsmcController
+    from pam_control.nodes.valve_driver import ValveDriver
+
+    user = tmp_path / "my_joint.yaml"
+    user.write_text(yaml.safe_dump({
+        "/**": {"ros__parameters": {"joint": {"p0": 180000.0, "ambient_pressure": 95000.0}}},
+        # the module's own fallback must agree with the safe state (P0): the driver checks it
+        "/**/valve_driver": {"ros__parameters": {"can": {"valve_safe_pa": 180000.0}}}}))
+    cfg = RunConfig(params_files=[str(user)])
+    cfg.check_params_files()
+    driver = ValveDriver(context=ros_context, cli_args=cfg.ros_args("valve_driver"))
+    controller = AfsmcController(context=ros_context, cli_args=cfg.ros_args("afsmc_controller"))
+    try:
+        guard = guard_config(driver._params.values)
+        assert (guard.p0, guard.ambient) == (180e3, 95e3)
+        assert controller._p1_at_zero == 95e3 + 180e3  # the command of dP = 0
+    finally:
+        driver.shutdown_safely()
+        driver.destroy_node()
+        controller.destroy_node()
+
+
+def test_an_old_valve_driver_p0_is_refused_with_where_p0_lives_now(
+        tmp_path: Any, ros_context: Any) -> None:
+    from pam_control.launcher.config import RunConfig
+    from pam_control.nodes.valve_driver import ValveDriver
+
+    old = tmp_path / "old_valve.yaml"
+    old.write_text(yaml.safe_dump({"/**/valve_driver": {"ros__parameters": {"p0": 180000.0}}}))
+    cfg = RunConfig(params_files=[str(old)])
+    with pytest.raises(ValueError, match="valve_driver: p0"):
+        cfg.check_params_files()  # bringup refuses it before starting anything
+    with pytest.raises(ValueError, match="'p0' was removed.*joint.p0.*config/joint.yaml"):
+        ValveDriver(context=ros_context, cli_args=cfg.ros_args("valve_driver"))  # ros2 run

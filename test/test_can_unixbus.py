@@ -157,7 +157,7 @@ def test_fake_rig_and_drivers_in_separate_processes(ros_context, processes, chan
                                                     tmp_path) -> None:
     """fake_hardware, angle_sensor and valve_driver as three processes on one pam_unix bus."""
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
+    from sensor_msgs.msg import FluidPressure, JointState
 
     from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
 
@@ -177,7 +177,8 @@ def test_fake_rig_and_drivers_in_separate_processes(ros_context, processes, chan
     samples: list = []
     pressures: list = []
     node.create_subscription(JointState, "joint_states", samples.append, QOS_CONTROL)
-    node.create_subscription(JointState, "valve/pressures", pressures.append, QOS_STREAM)
+    node.create_subscription(FluidPressure, "valve/muscle_1/pressure", pressures.append,
+                             QOS_STREAM)
     try:
         ok = spin_until(executor, lambda: len(samples) >= 100 and len(pressures) >= 20, 30.0)
         assert ok, (f"{len(samples)} samples, {len(pressures)} pressures\n"
@@ -189,7 +190,8 @@ def test_fake_rig_and_drivers_in_separate_processes(ros_context, processes, chan
         assert gaps[len(gaps) // 2] == pytest.approx(5e6, abs=1e6)
         assert all(abs(m.position[0]) < 0.5 for m in samples)
         # and the valve module's pressures reached the valve driver
-        assert all(len(m.effort) == 2 for m in pressures)
+        # (absolute: ambient + the rig's P0-ish muscle pressure)
+        assert all(101325.0 < m.fluid_pressure < 101325.0 + 600e3 for m in pressures)
         assert sensor.alive() and valve.alive()
     finally:
         node.destroy_node()

@@ -118,6 +118,58 @@ def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: st
     assert valve.accepted >= 0.95 * rows.shape[0]
 
 
+def test_messages_fit_their_types_absolute_pressures_and_no_effort(graph_env: Any) -> None:
+    """Issue 14: absolute FluidPressures (ambient + P0 + the law's dP), no JointState effort.
+
+    Every FluidPressure topic of the graph carries an absolute pressure; pressure_command and
+    valve/applied are ambient + P0 + the dP the controller computed for that sample.
+    """
+    from sensor_msgs.msg import FluidPressure, JointState
+
+    from pam_control.core.joint import AMBIENT_PA
+    from pam_control.core.state_layout import COL
+    from pam_control.nodes.qos import QOS_STREAM
+
+    ns = "/pam_types"
+    graph = graph_env(layout="composed", mode="rh_afsmc", trajectory="sine", frequency=0.5,
+                      amplitude_deg=15.0, namespace=ns)
+    graph.start()
+    graph.spin_for(0.3)
+    got: dict[str, list[Any]] = {}
+    kinds = {"sensor_msgs/msg/JointState": JointState,
+             "sensor_msgs/msg/FluidPressure": FluidPressure}
+    for topic, types in graph.node.get_topic_names_and_types():
+        for name, cls in kinds.items():
+            if topic.startswith(ns + "/") and name in types:
+                got[topic] = []
+                graph.node.create_subscription(cls, topic, got[topic].append, QOS_STREAM)
+    graph.spin_for(2.5)
+    topics = {t[len(ns) + 1:] for t in got}
+    assert {"joint_states", "fake_hardware/true_state", "pressure_command", "valve/applied",
+            "valve/muscle_1/pressure", "valve/muscle_2/pressure"} <= topics, topics
+    assert not topics & {"valve/setpoints", "valve/pressures"}
+    for topic, msgs in got.items():
+        assert msgs, f"nothing on {topic}"
+        if isinstance(msgs[0], JointState):
+            assert all(len(m.effort) == 0 for m in msgs), topic
+        else:  # absolute: ambient + a gauge pressure in the regulators' range
+            assert all(AMBIENT_PA - 1.0 <= m.fluid_pressure <= AMBIENT_PA + 600e3
+                       for m in msgs), topic
+    u_pa = {round(r[COL.t_sample] * 1e5): r[COL.u] for r in graph.recorder.rows}
+    commands = {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec: m.fluid_pressure
+                for m in got[f"{ns}/pressure_command"]}
+    matched = [(p1, u_pa[round(t * 1e-4)]) for t, p1 in commands.items()
+               if round(t * 1e-4) in u_pa]
+    assert len(matched) >= 0.5 * len(commands) > 100
+    assert max(abs(u) for _, u in matched) > 5e3  # the controller did command dP
+    for p1, u in matched:
+        assert p1 == pytest.approx(AMBIENT_PA + P0_PA + u, abs=1e-6)
+    applied = [(t, m.fluid_pressure) for m in got[f"{ns}/valve/applied"]
+               if (t := m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) in commands]
+    assert len(applied) >= 100
+    assert all(p == pytest.approx(commands[t], abs=1e-6) for t, p in applied)
+
+
 def _set_parameter(node: Any, executor: Any, target: str, name: str, value: Any) -> Any:
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter

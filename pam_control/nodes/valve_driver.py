@@ -2,12 +2,9 @@ r"""valve_driver: ``pressure_command`` (P1 absolute) -> Eq. 1 -> the valve modul
 
 .. math:: P_1 = P_0 + \Delta P, \qquad P_2 = P_0 - \Delta P \qquad (1)
 
-``pressure_command`` carries muscle 1's absolute set pressure
-:math:`P_{1,abs} = p_{amb} + P_0 + \Delta P` (``sensor_msgs/FluidPressure``); :math:`P_0` and
-:math:`p_{amb}` are the joint description's ``joint.p0`` and ``joint.ambient_pressure``
-(``config/joint.yaml``). ``valve/applied`` reports the applied command the same way and
-``valve/muscle_1/pressure``, ``valve/muscle_2/pressure`` the module's measured pressures,
-absolute.
+Topic pressures are absolute: ``pressure_command``/``valve/applied`` carry
+:math:`p_{amb} + P_0 + \Delta P` (``joint.ambient_pressure``, ``joint.p0`` of ``joint.yaml``),
+``valve/muscle_{1,2}/pressure`` the measured ones (``msg_docs/message_types.md``).
 
 The rig's last line of defence (one owner, refusals, watchdog hold, controlled stops). All but
 ROS is pure: :class:`pam_control.canbus.valve_driver_core.ValveDriverCore` (logic and CAN
@@ -51,10 +48,9 @@ from pam_control.nodes.params import ParameterTable
 from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, steady_clock
 from pam_control.nodes.runtime import run_node
 
-DESCRIPTION = ("Takes pressure_command (muscle 1's absolute set pressure ambient + P0 + dP) "
-               "from its one owner, applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) and writes the "
-               "valve module over CAN; refusals, watchdog hold and controlled (speed-limited) "
-               "stops to the safe state.")
+DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command (ambient + P0 "
+               "+ dP) from its one owner and writes the valve module over CAN; refusals, "
+               "watchdog hold and controlled (speed-limited) stops to the safe state.")
 POLL_PERIOD = 0.01
 """Period [s] of draining received frames, heartbeat/owner checks and refreshing a held state."""
 MEASURED = ("valve/muscle_1/pressure", "valve/muscle_2/pressure")

@@ -33,7 +33,7 @@ def run_experiment(experiment: Experiment, model: RigModel, latency: float = 0.0
         Safety bound on the number of samples.
     pressures : list, optional
         If given, receives ``(t, (P1 - P2)/2 [kPa])`` of the valve module's pressure sensors
-        at every sample, as the ``valve/pressures`` topic reports them.
+        at every sample, as ``valve/muscle_1/pressure`` and ``valve/muscle_2/pressure`` report them.
     """
     dt = experiment.cfg.dt
     if not 0.0 <= latency < dt:

@@ -78,7 +78,8 @@ case "$cmd" in
   demo) own_domain; exec "$py" -m pam_control.bringup "$@" ;;
   test)
     # the whole suite, unless the first argument names test files or directories
-    if [ $# -gt 0 ] && [ "${1#-}" = "$1" ] && [ -e "$1" ]; then exec "$py" -m pytest "$@"; fi
+    # (test/test_x.py::test_name counts: its file part names a file)
+    if [ $# -gt 0 ] && [ "${1#-}" = "$1" ] && [ -e "${1%%::*}" ]; then exec "$py" -m pytest "$@"; fi
     exec "$py" -m pytest test "$@" ;;
   experiments) own_domain; exec "$py" -m pam_control.experiments.cli "$@" ;;
   identify) own_domain; exec "$py" -m pam_control.launcher.identify "$@" ;;

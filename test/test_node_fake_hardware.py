@@ -61,7 +61,11 @@ def test_true_state_layout_and_runtime_load(graph: Any) -> None:
     assert spin_until(executor, lambda: len(states) >= 5, 2.0)
     t0, n0 = time.monotonic(), len(states)
     spin_for(executor, 0.5)
-    assert 160.0 <= (len(states) - n0) / (time.monotonic() - t0) <= 210.0  # 200 Hz timer
+    # a 200 Hz timer: its stamps 5 ms apart (the arrival rate is the machine's, not asserted
+    # closely: a loaded 2-core VM delivers fewer callbacks)
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in states[n0:]])
+    assert (len(states) - n0) / (time.monotonic() - t0) >= 100.0
+    assert np.median(np.diff(stamps)) == pytest.approx(0.005, abs=0.0005)
     msg = states[-1]
     # the joint's true state only: no muscles, no load, nothing in effort (issue 14)
     assert list(msg.name) == ["pam_joint"] and len(msg.position) == len(msg.velocity) == 1
@@ -151,7 +155,9 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     print(f"{executor_kind}: joint_states {rate:.1f} Hz, gap p50 {np.median(gaps) * 1e3:.2f} ms, "
           f"max {gaps.max() * 1e3:.2f} ms, misses {sensor.misses}, valve latency "
           f"{valve.latency_stats()}")
-    assert 180.0 <= rate <= 205.0
+    # the sensor's 200 Hz is its stamps' spacing; the callback rate a loaded machine delivers
+    # is a benchmark figure (bench latency), only sanity-checked here (175 Hz seen with a hog)
+    assert 100.0 <= rate <= 205.0
     assert np.median(gaps) == pytest.approx(0.005, abs=0.0005)
     assert valve.accepted - accepted0 >= 0.9 * (len(samples) - n0)
     # dP > 0 (P1 > P2) turns theta positive: DC gain 0.595 deg/kPa -> about 0.31 rad

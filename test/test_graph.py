@@ -359,3 +359,57 @@ def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) ->
     assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
     valve = graph.nodes["valve_driver"]
     assert valve._guard.state == "tracking"
+
+
+def test_a_planner_trajectory_away_from_the_joint_is_followed_smoothly(graph_env: Any) -> None:
+    """A planner's trajectory starting 17 deg from the joint is followed smoothly to its goal.
+
+    A plain default-QoS publisher sends it; the fake rig's joint follows without a jump, the
+    goal is reported reached on ``trajectory_status``, no protective stop (issue 14).
+    """
+    import rclpy
+    from builtin_interfaces.msg import Duration
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    ns = "/pam_planner"
+    graph = graph_env(layout="composed", mode="rh_afsmc", trajectory="constant",
+                      amplitude_deg=0.0, namespace=ns)
+    graph.start()
+    graph.spin_for(1.0)
+    planner = rclpy.create_node("planner", namespace=ns, context=graph.context)
+    graph.executor.add_node(planner)
+    try:
+        statuses: list[DiagnosticStatus] = []
+        planner.create_subscription(DiagnosticStatus, "trajectory_status", statuses.append, 10)
+        pub = planner.create_publisher(JointTrajectory, "trajectory", 10)  # default QoS
+        assert spin_until(graph.executor, lambda: pub.get_subscription_count() > 0, 5.0)
+        goal = 0.3  # rad, ~17 deg from the joint at rest near 0
+        msg = JointTrajectory(joint_names=["pam_joint"], points=[
+            JointTrajectoryPoint(positions=[goal], time_from_start=Duration(sec=1)),
+            JointTrajectoryPoint(positions=[goal], time_from_start=Duration(sec=1,
+                                                                            nanosec=500_000_000))])
+        t_sent = time.time()
+        pub.publish(msg)
+        assert spin_until(graph.executor, lambda: any(
+            s.message.startswith("succeeded") for s in statuses), 6.0), \
+            [s.message for s in statuses]
+        graph.spin_for(0.3)
+    finally:
+        graph.executor.remove_node(planner)
+        planner.destroy_node()
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    assert np.all(rows[:, 8] >= 0), "protective stop while following the planner"
+    truth = np.asarray(graph.recorder.true_theta, dtype=float)
+    after = truth[truth[:, 0] > t_sent]
+    assert abs(after[-1, 1] - goal) < np.deg2rad(1.0), "goal not reached within 1 deg"
+    speed = np.abs(np.diff(after[:, 1]) / np.diff(after[:, 0])) * DEG_PER_RAD
+    # the reference starts at the joint and moves at the planner's pace (17 deg in 1 s from
+    # rest: 35 deg/s at its peak measured); jumping to the first point is 17 deg in one tick
+    from pam_control.core.state_layout import COL
+
+    late = rows[rows[:, COL.t_sample] > t_sent]
+    ref_speed = np.abs(np.diff(late[:, COL.y_ref]) / np.diff(late[:, COL.t_sample])) * DEG_PER_RAD
+    assert ref_speed.max() < 80.0, f"reference at {ref_speed.max():.0f} deg/s"
+    # the joint follows (tens of deg/s with this lightly damped joint's transient)
+    assert np.percentile(speed, 99) < 150.0, f"the joint moved at {speed.max():.0f} deg/s"

@@ -24,6 +24,16 @@ costs on ``virtual``. Use
 alone with its own ``start()``/``stop()`` (it then creates its own host); two modules run
 that way need two Bus objects, since two threads reading one Bus would steal each
 other's frames.
+
+SDO and the object dictionary: every module has its EDS loaded into a
+:class:`~pam_control.canbus.sdo_server.ModuleDictionary` (``objects``; canopen's
+``LocalNode``/``SdoServer``, no canopen Network). The host hands it the SDO requests
+``0x600 + node`` (pre-operational and operational, not stopped, as CiA 301 says) and the answers
+``0x580 + node`` go out like every other frame. Written values take effect: the heartbeat
+producer time (0x1017), the valve module's RPDO deadline (0x1400:05, 0 = off); the PDO
+communication and mapping objects accept only the fake rig's fixed layout (an abort otherwise).
+NMT reset node / communication restores the power-on values (``cfg``). The PDO hot path (SYNC,
+RPDO1, TPDO1) does not go through canopen: it stays the hand-written codec.
 """
 
 from __future__ import annotations
@@ -73,7 +83,14 @@ from pam_control.canbus.codec import (
     encode_valve_status,
 )
 from pam_control.canbus.inproc import InProcessBus
+from pam_control.canbus.objdict import (
+    HEARTBEAT_TIME,
+    RPDO1_COMM,
+    SYNC_COB_ID,
+    TPDO1_COMM,
+)
 from pam_control.canbus.ramp import MAX_STEP_S, PressureRamp
+from pam_control.canbus.sdo_server import ModuleDictionary
 
 __all__ = ["AdcModuleEmulator", "DeviceHost", "FALLBACK_RAMP_PA_S", "Plant",
            "ValveModuleEmulator"]
@@ -136,6 +153,12 @@ class _ModuleEmulator:
         self._next_hb = _INF
         self._host: DeviceHost | None = None
         self._own_host: DeviceHost | None = None
+        self.heartbeat_period_s = self.cfg.heartbeat_period_s
+        """Heartbeat producer time [s] now (0x1017; power-on value ``cfg.heartbeat_period_s``)."""
+        self.objects = ModuleDictionary(node_id, self.kind, self._send_raw,
+                                        fixed=self._fixed_objects(), on_write=self._sdo_write,
+                                        on_read=self._sdo_read)
+        """Object dictionary + SDO server (see the module docstring)."""
 
     # --- public -------------------------------------------------------------------------
     @property
@@ -160,14 +183,50 @@ class _ModuleEmulator:
             self._host = None
 
     def stats(self) -> dict[str, int]:
-        """Return counters: handled, ignored, sent, errors, state."""
+        """Return counters: handled, ignored, sent, errors, state, sdo_requests, sdo_aborts."""
         return {
             "state": self.state,
             "handled": self.handled,
             "ignored": self.ignored,
             "sent": self.sent,
             "errors": self.errors,
+            "sdo_requests": self.objects.requests,
+            "sdo_aborts": self.objects.aborts,
         }
+
+    # --- object dictionary (SDO) ----------------------------------------------------------------
+    def _fixed_objects(self) -> dict[tuple[int, int], frozenset[int]]:
+        """Objects whose value the emulator cannot change (its frame layout is hand-written)."""
+        return {(SYNC_COB_ID, 0): frozenset({self.cfg.sync_id})}
+
+    def _tpdo_fixed(self, cob_id: int) -> dict[tuple[int, int], frozenset[int]]:
+        # synchronous (type 1: every SYNC), no inhibit time, no event timer
+        return {(TPDO1_COMM, 1): frozenset({cob_id}), (TPDO1_COMM, 2): frozenset({1}),
+                (TPDO1_COMM, 3): frozenset({0}), (TPDO1_COMM, 5): frozenset({0})}
+
+    def _sdo_read(self, index: int, subindex: int) -> int | None:
+        """Live value of an object, or None (stored / EDS default)."""
+        if index == HEARTBEAT_TIME:
+            return round(self.heartbeat_period_s * 1000.0)
+        if index == SYNC_COB_ID:
+            return self.cfg.sync_id
+        if index == 0x1001:
+            return 0
+        return None
+
+    def _sdo_write(self, index: int, subindex: int, value: int) -> None:
+        """Apply a checked SDO write (raise ``SdoAbortedError`` to refuse)."""
+        if index == HEARTBEAT_TIME:
+            self.heartbeat_period_s = value / 1000.0
+            self._next_hb = time.monotonic() + self.heartbeat_period_s if value else _INF
+
+    def _power_on(self) -> None:
+        """Power-on / NMT reset values of the settings SDO can change."""
+        self.heartbeat_period_s = self.cfg.heartbeat_period_s
+        self.objects.reset()
+
+    def _send_raw(self, arb: int, data: bytes) -> None:
+        self._send((arb, data))
 
     # --- host interface ---------------------------------------------------------------------
     def _send(self, frame: tuple[int, bytes]) -> None:
@@ -179,8 +238,9 @@ class _ModuleEmulator:
         """Power-on / NMT reset: safe outputs, boot-up message, pre-op (or autostart)."""
         self.state = STATE_BOOTUP
         self._on_leave_operational(now)
+        self._power_on()
         self._send(encode_heartbeat(self.cfg, self.node_id, STATE_BOOTUP))
-        period = self.cfg.heartbeat_period_s
+        period = self.heartbeat_period_s
         self._next_hb = now + period if period > 0 else _INF
         self._set_state(STATE_OPERATIONAL if self.cfg.autostart else STATE_PRE_OPERATIONAL, now)
 
@@ -217,7 +277,7 @@ class _ModuleEmulator:
     def _poll(self, now: float) -> None:
         if now >= self._next_hb:
             self._send(encode_heartbeat(self.cfg, self.node_id, self.state))
-            period = self.cfg.heartbeat_period_s
+            period = self.heartbeat_period_s
             self._next_hb += period
             if self._next_hb <= now:
                 self._next_hb = now + period
@@ -283,6 +343,8 @@ class ValveModuleEmulator(_ModuleEmulator):
     def __init__(self, bus: can.BusABC, plant: Any, cfg: CanConfig | None = None,
                  fallback_ramp_pa_s: float = FALLBACK_RAMP_PA_S) -> None:
         cfg = cfg if cfg is not None else CanConfig()
+        self.rpdo_timeout_s = cfg.valve_rpdo_timeout_s
+        """RPDO deadline [s] now (0x1400:05; inf = off; power-on ``cfg.valve_rpdo_timeout_s``)."""
         super().__init__(bus, plant, cfg, cfg.valve_node_id)
         if not fallback_ramp_pa_s >= 0.0:
             raise ValueError(f"fallback_ramp_pa_s must be >= 0, got {fallback_ramp_pa_s}")
@@ -363,7 +425,7 @@ class ValveModuleEmulator(_ModuleEmulator):
         if self.status & VALVE_STATUS_RPDO_TIMEOUT and self.cfg.emcy_enabled:
             self._send(encode_emcy(self.cfg, self.node_id, EMCY_ERROR_RESET, 0))
         self.status = status | (self.status & VALVE_STATUS_SENSOR_FAULT)
-        self._deadline = t_event + self.cfg.valve_rpdo_timeout_s
+        self._deadline = t_event + self.rpdo_timeout_s
         self.ramp, self._next_ramp = None, _INF
         self._apply(p1, p2, t_event)
 
@@ -391,7 +453,7 @@ class ValveModuleEmulator(_ModuleEmulator):
         if now >= self._deadline and self.state == STATE_OPERATIONAL:
             self.timeouts += 1
             _log.warning("valve module %#x: no RPDO for %.3f s -> ramp to the safe output "
-                         "%.0f Pa at %.0f Pa/s", self.node_id, self.cfg.valve_rpdo_timeout_s,
+                         "%.0f Pa at %.0f Pa/s", self.node_id, self.rpdo_timeout_s,
                          self.cfg.valve_safe_pa, self.fallback_ramp_pa_s)
             self.status |= VALVE_STATUS_RPDO_TIMEOUT
             self._apply_safe(now)
@@ -400,6 +462,38 @@ class ValveModuleEmulator(_ModuleEmulator):
 
     def _next_deadline(self) -> float:
         return min(self._next_hb, self._deadline, self._next_ramp)
+
+    def _fixed_objects(self) -> dict[tuple[int, int], frozenset[int]]:
+        return {**super()._fixed_objects(), **self._tpdo_fixed(self.cfg.valve_tpdo_id),
+                (RPDO1_COMM, 1): frozenset({self.cfg.valve_rpdo_id}),
+                (RPDO1_COMM, 2): frozenset({254, 255})}  # event-driven: applied on receipt
+
+    def _sdo_read(self, index: int, subindex: int) -> int | None:
+        if index == RPDO1_COMM and subindex == 5:
+            t = self.rpdo_timeout_s
+            return 0 if t == _INF else round(t * 1000.0)
+        if (index, subindex) == (RPDO1_COMM, 1):
+            return self.cfg.valve_rpdo_id
+        if (index, subindex) == (TPDO1_COMM, 1):
+            return self.cfg.valve_tpdo_id
+        if index == 0x2000:
+            return self.status
+        if index == 0x6411 and subindex in (1, 2):
+            return round(self.setpoints[subindex - 1] / self.cfg.pressure_pa_per_count)
+        if index == 0x6444 and subindex in (1, 2):
+            return round(self.cfg.valve_safe_pa / self.cfg.pressure_pa_per_count)
+        return super()._sdo_read(index, subindex)
+
+    def _sdo_write(self, index: int, subindex: int, value: int) -> None:
+        if index == RPDO1_COMM and subindex == 5:
+            # CiA 301: event timer 0 = not used; takes effect from the next RPDO on
+            self.rpdo_timeout_s = value / 1000.0 if value else _INF
+            return
+        super()._sdo_write(index, subindex, value)
+
+    def _power_on(self) -> None:
+        self.rpdo_timeout_s = self.cfg.valve_rpdo_timeout_s
+        super()._power_on()
 
     def stats(self) -> dict[str, int]:
         """Return counters (see base) plus ``timeouts`` and the current ``status`` byte."""
@@ -435,6 +529,14 @@ class AdcModuleEmulator(_ModuleEmulator):
         self._sample = _with_at(plant.sample_adc)
         self._seq = 0
         self.samples = 0
+
+    def _fixed_objects(self) -> dict[tuple[int, int], frozenset[int]]:
+        return {**super()._fixed_objects(), **self._tpdo_fixed(self.cfg.adc_tpdo_id)}
+
+    def _sdo_read(self, index: int, subindex: int) -> int | None:
+        if (index, subindex) == (TPDO1_COMM, 1):
+            return self.cfg.adc_tpdo_id
+        return super()._sdo_read(index, subindex)
 
     def _on_pdo(self, rec: Record, t_event: float, now: float) -> bool:
         cls = type(rec)
@@ -503,6 +605,8 @@ class DeviceHost:
         for m in self.modules:
             m._host = self
         self.max_block_s = max_block_s
+        self._sdo = {m.objects.rx_id: m for m in self.modules}
+        self.sdo_rejected = 0
         self.decoder = FrameDecoder(self.cfg)
         self.timebase = Timebase()
         self.received = 0
@@ -586,6 +690,7 @@ class DeviceHost:
             "send_errors": self.send_errors,
             "errors": self.errors,
             "clock_resyncs": self.timebase.resyncs,
+            "sdo_rejected": self.sdo_rejected,
             "decoder": self.decoder.stats(),
             **{m.kind: m.stats() for m in self.modules},
         }
@@ -602,8 +707,12 @@ class DeviceHost:
         return True
 
     def _dispatch(self, msg: can.Message) -> None:
-        """Decode one received frame and hand it to every module."""
+        """Decode one received frame and hand it to every module (SDO: to its module)."""
         self.received += 1
+        sdo = self._sdo.get(msg.arbitration_id)
+        if sdo is not None:
+            self._serve_sdo(sdo, msg)
+            return
         rec = self.decoder.decode_message(msg)
         if rec is None:
             return
@@ -615,6 +724,20 @@ class DeviceHost:
             except Exception as exc:  # noqa: BLE001 - keep serving the bus
                 self.errors += 1
                 m._fault(f"handling {type(rec).__name__}", exc)
+
+    def _serve_sdo(self, m: _ModuleEmulator, msg: can.Message) -> None:
+        """One SDO request to module ``m``: served unless malformed or the module is stopped."""
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or msg.dlc != 8:
+            self.sdo_rejected += 1  # CiA 301: SDO frames are 8 bytes; a module ignores others
+            return
+        if m.state == STATE_STOPPED:
+            m.ignored += 1  # no SDO in NMT stopped
+            return
+        try:
+            m.objects.on_request(bytes(msg.data), msg.timestamp)
+        except Exception as exc:  # noqa: BLE001 - keep serving the bus
+            self.errors += 1
+            m._fault("serving SDO", exc)
 
     def _dispatch_inline(self, msg: can.Message) -> None:
         """Responder of an ``inproc`` bus: runs in the sender's thread."""

@@ -31,3 +31,11 @@
       valve_p_max_pa: 600000.0    # [Pa]
       valve_safe_pa: 200000.0     # [Pa] module's own safe output (boot, NMT stop, RPDO timeout)
       valve_rpdo_timeout_s: 0.1   # [s] module's RPDO deadline
+    # CANopen: SDO configuration of the module on configure, read-only (msg_docs/angle_sensor.md,
+    # msg_docs/can_protocol.md "SDO and the object dictionary")
+    canopen:
+      configure: true             # verify identity; write heartbeat time, TPDO
+      eds_file: ""                # EDS/DCF of the module; "" = config/eds/pam_adc_module.eds
+      vendor_id: 5259597          # 0x0050414D (the emulated modules); 0 = any
+      product_code: 1026          # 0x402; 0 = any
+      sdo_timeout: 0.3            # [s] SDO answer timeout (each request sent at most twice)

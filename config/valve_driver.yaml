@@ -39,3 +39,11 @@
       valve_p_max_pa: 600000.0    # [Pa]
       valve_safe_pa: 200000.0     # [Pa] module's own safe output (boot, NMT stop, RPDO timeout)
       valve_rpdo_timeout_s: 0.1   # [s] module's RPDO deadline
+    # CANopen: SDO configuration of the module on configure, read-only (msg_docs/valve_driver.md,
+    # msg_docs/can_protocol.md "SDO and the object dictionary")
+    canopen:
+      configure: true             # verify identity; write heartbeat, PDOs, RPDO deadline
+      eds_file: ""                # EDS/DCF of the module; "" = config/eds/pam_valve_module.eds
+      vendor_id: 5259597          # 0x0050414D (the emulated modules); 0 = any
+      product_code: 1025          # 0x401; 0 = any
+      sdo_timeout: 0.3            # [s] SDO answer timeout (each request sent at most twice)

@@ -146,11 +146,31 @@ def test_calibration_parameters_at_runtime(bench: Any) -> None:
 
 
 def test_activate_without_module_is_refused(bench: Any, capfd: Any) -> None:
-    b = bench(None)
+    b = bench(None, **{"canopen.configure": False})  # no SDO: configure passes
     assert b.sensor._state_label == "inactive"  # configured, activation refused
     assert "activate refused: no heartbeat from the ADC module" in capfd.readouterr().err
     spin_for(b.executor, 0.1)
     assert b.samples == []
+
+
+def test_configure_without_module_is_refused(bench: Any, capfd: Any) -> None:
+    b = bench(None, **{"canopen.sdo_timeout": 0.05})
+    assert b.sensor._state_label == "unconfigured"
+    err = capfd.readouterr().err
+    assert "configure refused: module configuration over SDO refused" in err
+    assert "adc module (node 0x20) failed: no answer within 0.05 s" in err
+    assert b.sensor._bus is None  # closed again
+
+
+def test_configure_checks_identity_and_writes_the_heartbeat_time(bench: Any,
+                                                                 capfd: Any) -> None:
+    b = bench(Pot(2048), **{"canopen.vendor_id": 0x1234})
+    assert b.sensor._state_label == "unconfigured"
+    assert "its vendor id (0x1018) is 0x0050414d" in capfd.readouterr().err
+    good = bench(Pot(2048), **{"can.heartbeat_period_s": 0.05, "heartbeat_timeout": 0.3})
+    assert good.sensor._state_label == "active"
+    assert good.module.heartbeat_period_s == 0.05
+    assert spin_until(good.executor, lambda: len(good.samples) >= 2, 2.0)
 
 
 def test_dead_sensor_publishes_nothing_and_reports_error(bench: Any) -> None:

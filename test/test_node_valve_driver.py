@@ -598,7 +598,9 @@ def test_fault_driver_loss_leaves_the_module_ramp_in_charge(physics_rig: Any, ca
 
 
 def test_fault_activate_without_module_is_refused(ros_context: Any, capfd: Any) -> None:
-    rig = Rig(ros_context, f"vd-{uuid.uuid4().hex[:8]}", "inproc", module=False)
+    """Without SDO configuration (canopen.configure false) configure passes, activate refuses."""
+    rig = Rig(ros_context, f"vd-{uuid.uuid4().hex[:8]}", "inproc", module=False,
+              **{"canopen.configure": False})
     try:
         assert rig.driver._state_label == "inactive"  # configure ok, activate refused
         assert rig.driver._guard.state == "inactive"
@@ -609,3 +611,42 @@ def test_fault_activate_without_module_is_refused(ros_context: Any, capfd: Any) 
         assert rig.driver._state_label == "active"
     finally:
         rig.close()
+
+
+def test_fault_configure_without_module_is_refused_and_retried(ros_context: Any,
+                                                              capfd: Any) -> None:
+    """No SDO answer: configure refused with the reason; autostart retries once it is there."""
+    rig = Rig(ros_context, f"vd-{uuid.uuid4().hex[:8]}", "inproc", module=False,
+              **{"canopen.sdo_timeout": 0.05})
+    try:
+        assert rig.driver._state_label == "unconfigured"
+        err = capfd.readouterr().err
+        assert "configure refused: module configuration over SDO refused" in err
+        assert "0x1018:01 of the valve module (node 0x10) failed: no answer within 0.05 s" in err
+        rig.module.start()  # the module appears: the autostart retry configures and activates
+        assert rig.settle(lambda: rig.driver._state_label == "active", 10.0)
+        assert rig.module.heartbeat_period_s == CFG.heartbeat_period_s
+    finally:
+        rig.close()
+
+
+def test_fault_wrong_module_identity_refuses_configure(ros_context: Any, capfd: Any) -> None:
+    rig = Rig(ros_context, f"vd-{uuid.uuid4().hex[:8]}", "inproc",
+              **{"canopen.product_code": 0x4711})
+    try:
+        assert rig.driver._state_label == "unconfigured"
+        assert rig.settle(lambda: rig.diag_says("configure refused", "product code",
+                                                "0x00004711"), 2.0)
+        assert rig.module.nmt_state != 0x05  # never started
+    finally:
+        rig.close()
+
+
+def test_configure_writes_the_rpdo_deadline_and_heartbeat_to_the_module(make_rig: Any) -> None:
+    """The driver's can.* settings reach the module over SDO: its fallback is then theirs."""
+    rig = make_rig(**{"can.valve_rpdo_timeout_s": 0.25, "can.heartbeat_period_s": 0.05,
+                      "heartbeat_timeout": 0.3})
+    assert rig.driver._state_label == "active"
+    assert rig.module.rpdo_timeout_s == 0.25  # the emulator's power-on value: 0.1 s
+    assert rig.module.heartbeat_period_s == 0.05
+    assert rig.module.objects.aborts == 0

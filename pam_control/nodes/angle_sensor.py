@@ -43,7 +43,10 @@ from pam_control.nodes.can_params import (
     can_config,
     can_config_error,
     can_param_specs,
+    canopen_param_specs,
+    configure_module_over_sdo,
     open_can_bus,
+    sdo_response_id,
 )
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
@@ -59,7 +62,8 @@ HOUSEKEEPING_PERIOD = 0.05
 """Period [s] of the heartbeat check (and of draining the bus while inactive)."""
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
-PARAMS: tuple[ParamSpec, ...] = (*ANGLE_SENSOR_PARAMS, *can_param_specs())
+PARAMS: tuple[ParamSpec, ...] = (*ANGLE_SENSOR_PARAMS, *can_param_specs(),
+                                 *canopen_param_specs("adc"))
 
 
 def _cross_check(v: dict[str, Any]) -> str | None:
@@ -151,16 +155,22 @@ class AngleSensor(ReleasingLifecycleNode):
 
     # --- lifecycle ----------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Open the bus; create the publisher and the housekeeping timer."""
+        """Open the bus, configure the module over SDO; create the publisher and the timer."""
         p = self._params
         try:
             cfg = can_config(p.values, heartbeat_timeout_s=p["heartbeat_timeout"])
             adc = cfg.adc_node_id
             self._bus = open_can_bus(p.values, receive_ids=(
-                cfg.adc_tpdo_id, cfg.heartbeat_id(adc), cfg.emcy_id(adc)))
+                cfg.adc_tpdo_id, cfg.heartbeat_id(adc), cfg.emcy_id(adc), sdo_response_id(adc)))
         except (CanBusError, ValueError) as exc:
             self._diag.fault("bus_open", str(exc), ERROR)
             return _FAILURE
+        fault, done = configure_module_over_sdo(self._bus, p.values, "adc", cfg)
+        if fault:
+            self.shutdown_safely()
+            self._diag.fault("configure_refused", f"configure refused: {fault}", ERROR)
+            return _FAILURE
+        self.get_logger().info(f"ADC module: {done}")
         self._decoder = FrameDecoder(cfg)
         self._module = ModuleWatch(cfg, cfg.adc_node_id, p["heartbeat_timeout"])
         self._adc = AdcClient(cfg, decoder=self._decoder, on_frame=self._module.handle)

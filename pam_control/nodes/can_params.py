@@ -122,3 +122,66 @@ def open_can_bus(values: dict[str, Any], receive_ids: Sequence[int] = ()) -> can
     filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in receive_ids]
     return open_bus(values["can.interface"], values["can.channel"],
                     values["can.bitrate"] or None, can_filters=filters or None)
+
+
+def canopen_param_specs(kind: str) -> tuple[ParamSpec, ...]:
+    """Return the read-only ``canopen.*`` parameters of a driver of the ``kind`` module.
+
+    They drive the SDO configuration on configure
+    (:func:`pam_control.canbus.sdo_config.configure_module`): the expected identity, the
+    EDS/DCF, the SDO timeout. ``kind``: ``"valve"`` or ``"adc"``.
+    """
+    from pam_control.canbus import objdict as od
+
+    product = od.VALVE_PRODUCT_CODE if kind == od.VALVE else od.ADC_PRODUCT_CODE
+    what = ("heartbeat producer time, PDO communication and mapping, RPDO deadline"
+            if kind == od.VALVE else "heartbeat producer time, TPDO communication and mapping")
+    ro = {"read_only": True}
+    return (
+        ParamSpec("canopen.configure", True, "on configure, verify the module's identity "
+                  f"(0x1018) and write its {what} and the DCF's values over SDO; false: leave "
+                  "the module as it is (one without SDO server, configured by other means)",
+                  **ro),
+        ParamSpec("canopen.eds_file", "", "EDS or DCF of the module (its PDO mapping and "
+                  "ParameterValues are written); empty = the package's "
+                  f"config/eds/{od.EDS_FILES[kind]}", **ro),
+        ParamSpec("canopen.vendor_id", od.VENDOR_ID, "expected vendor id of the module "
+                  "(0x1018:01); 0 = accept any", range=(0, 0xFFFFFFFF), **ro),
+        ParamSpec("canopen.product_code", product, "expected product code of the module "
+                  "(0x1018:02); 0 = accept any", range=(0, 0xFFFFFFFF), **ro),
+        ParamSpec("canopen.sdo_timeout", 0.3, "SDO answer timeout (each request is sent "
+                  "at most twice)", range=(0.01, 5.0), units="s", **ro),
+    )
+
+
+def sdo_response_id(node_id: int) -> int:
+    """COB-ID of a module's SDO answers (``0x580 + node``): add it to the driver's filters."""
+    return 0x580 + node_id
+
+
+def configure_module_over_sdo(bus: can.BusABC, values: dict[str, Any], kind: str,
+                              cfg: CanConfig) -> tuple[str | None, str]:
+    """Configure the ``kind`` module on the node's bus from its parameters, on configure.
+
+    Returns
+    -------
+    (fault, summary)
+        ``fault``: why configure must be refused (SDO abort with its meaning, no answer, wrong
+        identity, an EDS/DCF that does not fit), else None; ``summary``: what was done.
+    """
+    import can as _can
+
+    from pam_control.canbus.sdo_config import SdoConfigError, configure_module, settings_for
+
+    if not values["canopen.configure"]:
+        return None, "canopen.configure is false: module not configured over SDO"
+    try:
+        report = configure_module(bus, settings_for(
+            kind, cfg, vendor_id=values["canopen.vendor_id"],
+            product_code=values["canopen.product_code"], eds_file=values["canopen.eds_file"],
+            timeout_s=values["canopen.sdo_timeout"]))
+    except SdoConfigError as exc:
+        return f"module configuration over SDO refused: {exc}", ""
+    except (_can.CanError, OSError) as exc:
+        return f"module configuration over SDO failed: CAN bus error: {exc}", ""
+    return None, report.summary()

@@ -15,25 +15,30 @@ class ReleasingLifecycleNode(LifecycleNode):
     """Seconds between activation attempts of :meth:`autostart` while the module is missing."""
 
     def autostart(self) -> None:
-        """Configure and activate now; retry a refused activation while inactive.
+        """Configure and activate now; retry a refused configuration or activation.
 
-        A refused activation (the module not heard yet, e.g. a fake rig process still
-        starting) is tried again every :data:`AUTOSTART_RETRY` s.
+        A refused configure (the module does not answer SDO yet) or activation (its heartbeat
+        not heard yet), e.g. a fake rig process still starting, is tried again every
+        :data:`AUTOSTART_RETRY` s while the node is unconfigured or inactive.
         """
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            return
-        if self.trigger_activate() == TransitionCallbackReturn.SUCCESS:
+        if self._advance():
             return
         from pam_control.nodes.qos import steady_clock
 
         def retry() -> None:
-            if self._state_machine.current_state[1] != "inactive":
-                timer.cancel()
-                return
-            if self.trigger_activate() == TransitionCallbackReturn.SUCCESS:
+            if self._state_machine.current_state[1] not in ("unconfigured", "inactive") \
+                    or self._advance():
                 timer.cancel()
 
         timer = self.create_timer(self.AUTOSTART_RETRY, retry, clock=steady_clock())
+
+    def _advance(self) -> bool:
+        """Configure (if unconfigured) and activate; True once active."""
+        ok = TransitionCallbackReturn.SUCCESS
+        if self._state_machine.current_state[1] == "unconfigured" \
+                and self.trigger_configure() != ok:
+            return False
+        return self.trigger_activate() == ok
 
     def _release(self, label: str) -> None:
         raise NotImplementedError

@@ -32,6 +32,7 @@ from pam_control.canbus.valve_guard import (
 )
 from pam_control.canbus.valve_params import VALVE_DRIVER_PARAMS, cross_check, guard_config
 from pam_control.core.params import ParamSpec
+from pam_control.nodes import can_params
 from pam_control.nodes.can_params import can_config, can_config_error, can_param_specs, open_can_bus
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
@@ -47,7 +48,8 @@ POLL_PERIOD = 0.01
 MUSCLES = ["muscle_1", "muscle_2"]
 _SUCCESS = TransitionCallbackReturn.SUCCESS
 _FAILURE = TransitionCallbackReturn.FAILURE
-PARAMS: tuple[ParamSpec, ...] = (*VALVE_DRIVER_PARAMS, *can_param_specs())
+PARAMS: tuple[ParamSpec, ...] = (*VALVE_DRIVER_PARAMS, *can_param_specs(),
+                                 *can_params.canopen_param_specs("valve"))
 
 
 def _cross_check(v: dict[str, Any]) -> str | None:
@@ -200,16 +202,23 @@ class ValveDriver(ReleasingLifecycleNode):
 
     # --- lifecycle ----------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Open the bus; take the safety parameters; create publishers, subscription, timers."""
+        """Open the bus, configure the module (SDO); take the parameters; make the entities."""
         p = self._params
         try:
             cfg = can_config(p.values, heartbeat_timeout_s=p["heartbeat_timeout"])
+            node = cfg.valve_node_id
             bus = open_can_bus(p.values, receive_ids=(
-                cfg.valve_tpdo_id, cfg.heartbeat_id(cfg.valve_node_id),
-                cfg.emcy_id(cfg.valve_node_id)))
+                cfg.valve_tpdo_id, cfg.heartbeat_id(node), cfg.emcy_id(node),
+                can_params.sdo_response_id(node)))
         except (CanBusError, ValueError) as exc:
             self._diag.fault("bus_open", str(exc), ERROR)
             return _FAILURE
+        fault, done = can_params.configure_module_over_sdo(bus, p.values, "valve", cfg)
+        if fault:
+            bus.shutdown()
+            self._diag.fault("configure_refused", f"configure refused: {fault}", ERROR)
+            return _FAILURE
+        self.get_logger().info(f"valve module: {done}")
         self._out = {name: self.create_lifecycle_publisher(JointState, name, QOS_STREAM)
                      for name in ("valve/setpoints", "valve/pressures")}
         self._out["valve/applied"] = self.create_publisher(FluidPressure, "valve/applied",

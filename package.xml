@@ -23,6 +23,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
+  <!-- CANopen stack (SDO, EDS/DCF) on python-can: rosdistro's rosdep/python.yaml has no
+       python3-canopen key, only canopen-pip (rosdep installs the PyPI package with pip). -->
+  <exec_depend>canopen-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- launch/pam_control.launch.py (ros2 launch) -->
   <exec_depend>launch</exec_depend>

@@ -1,13 +1,15 @@
-"""Measure the CAN hot path over python-can's virtual bus with the emulated modules.
+"""Measure the CAN hot path over python-can's virtual bus (or ``inproc``) with the emulated modules.
 
 * SYNC -> ADC TPDO1 round trip as the angle sensor sees it:
-  ``AdcClient.request_sample`` (t_rx - t_sync), the DeviceHost answering on its thread.
+  ``AdcClient.request_sample`` (t_rx - t_sync), the DeviceHost answering on its thread
+  (``--interface inproc``: in the sender's thread, as in the fake rig: pure frame work).
 * RPDO1 -> plant: time from ``ValveClient.write_setpoints`` to the plant call in the
   emulator, and the error of the event time handed to the plant (``at`` - send time).
 
 Usage::
 
     python benchmarks/bench_can_roundtrip.py [-n 2000] [--period 0.001] [--rig]
+                                             [--interface virtual|inproc]
 
 ``--rig`` hosts the real ``RealtimeRig`` (``paper`` preset) instead of a trivial plant.
 Prints median / p99 / max in microseconds. Do not run while other timing benchmarks run.
@@ -89,6 +91,9 @@ def main() -> int:
     ap.add_argument("-n", type=int, default=2000, help="round trips (default 2000)")
     ap.add_argument("--period", type=float, default=0.001, help="pause between requests, s")
     ap.add_argument("--rig", action="store_true", help="host the real RealtimeRig (paper)")
+    ap.add_argument("--interface", choices=("virtual", "inproc"), default="virtual",
+                    help="bus: python-can's virtual (host thread answers) or pam_control's "
+                         "inproc (answers inline, the fake rig's default)")
     args = ap.parse_args()
 
     if args.rig:
@@ -100,8 +105,13 @@ def main() -> int:
 
     cfg = CanConfig(heartbeat_period_s=0.1, valve_rpdo_timeout_s=1.0)
     channel = f"bench-{uuid.uuid4().hex}"
-    dev = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    master = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    if args.interface == "inproc":
+        from pam_control.canbus.inproc import InProcessBus
+
+        dev, master = InProcessBus(channel), InProcessBus(channel)
+    else:
+        dev = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        master = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     host = DeviceHost.for_plant(dev, plant, cfg)
     adc, valve = AdcClient(cfg), ValveClient(cfg)
     rtt: list[float] = []
@@ -131,7 +141,7 @@ def main() -> int:
     delivery = [tc - tw for (tc, _), tw in zip(calls, write_t, strict=False)]
     at_err = [abs(at - tw) for (_, at), tw in zip(calls, write_t, strict=False) if at is not None]
     kind = "RealtimeRig(paper)" if args.rig else "trivial"
-    print(f"python-can {can.__version__}, virtual bus, plant={kind}, n={args.n}, "
+    print(f"python-can {can.__version__}, {args.interface} bus, plant={kind}, n={args.n}, "
           f"period {args.period * 1e3:.1f} ms")
     print(_stats("SYNC -> ADC TPDO1 round trip", rtt))
     print(_stats("RPDO1 write -> plant call", delivery))

@@ -7,7 +7,8 @@ checked against an allow-list copied from the sources rosdep resolves them from:
   of ros/rosdistro, Jazzy and Kilted both): rclpy, the message packages, ament_index_python,
   launch, launch_ros.
 * System keys of ros/rosdistro ``rosdep/python.yaml``: python3-numpy, python3-yaml,
-  python3-can, python3-matplotlib, python3-pytest.
+  python3-can, python3-matplotlib, python3-pytest; and ``canopen-pip`` (a pip key: rosdep
+  installs the PyPI package ``canopen``; python.yaml has no ``python3-canopen`` key).
 
 A key outside the list (``ruff`` was one: rosdep has no such key, so
 ``rosdep install --from-paths`` failed) must be checked in rosdistro before it is added here.
@@ -26,7 +27,7 @@ ROS_PACKAGE_KEYS = frozenset({
 })
 SYSTEM_KEYS = frozenset({
     "python3-numpy", "python3-yaml", "python3-can", "python3-matplotlib", "python3-pytest",
-    "python3-setuptools",
+    "python3-setuptools", "canopen-pip",
 })
 DEPEND_TAGS = ("depend", "build_depend", "exec_depend", "test_depend", "build_export_depend",
                "buildtool_depend", "doc_depend")
@@ -45,5 +46,5 @@ def test_every_depend_key_is_a_known_rosdep_key() -> None:
 
 def test_the_runtime_python_dependencies_are_declared() -> None:
     keys = {key for _, key in _depends()}
-    assert {"python3-can", "python3-numpy", "python3-yaml", "rclpy"} <= keys
+    assert {"python3-can", "canopen-pip", "python3-numpy", "python3-yaml", "rclpy"} <= keys
     assert "ruff" not in keys

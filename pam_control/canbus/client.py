@@ -117,8 +117,8 @@ def await_module(
 
     Frames read meanwhile go to ``on_frame`` (which should feed ``monitor``; default:
     ``monitor.handle``). The module must be alive (a heartbeat younger than the monitor's
-    timeout) and in one of :data:`MODULE_STATES_OK`. The protocol has no SDO, so the
-    identity object (0x1018) is not checked.
+    timeout) and in one of :data:`MODULE_STATES_OK`. The identity object (0x1018) is
+    checked over SDO on configure (:mod:`pam_control.canbus.sdo_config`).
     """
     route = on_frame if on_frame is not None else monitor.handle
     deadline = time.monotonic() + timeout

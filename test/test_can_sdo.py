@@ -310,3 +310,27 @@ def test_a_dcf_is_applied_over_sdo(rig: Any, tmp_path: Path) -> None:
     report = configure_module(master, _valve_settings(eds_file=path))
     assert "0x1400:02 = 0xfe" in report.written
     assert host.find(ValveModuleEmulator).objects.value(od.RPDO1_COMM, 2) == 254
+
+
+def test_sdo_and_the_pdo_hot_path_stay_apart(rig: Any) -> None:
+    """PDOs never reach the SDO server; SDO frames are not counted as rejected PDO frames."""
+    host, open_master = rig
+    master = open_master(0x590, 0x1A0)
+    send_nmt(master, RIG, c.NMT_START, 0)
+    assert wait_for(lambda: all(m.nmt_state == c.STATE_OPERATIONAL for m in host.modules))
+    for k in range(1, 6):
+        master.send(make_message(*c.encode_sync(RIG, k)))
+        master.send(make_message(*c.encode_valve_setpoints(RIG, 210e3, 190e3)))
+    assert wait_for(lambda: host.find(AdcModuleEmulator).samples == 5)
+    assert all(m.objects.requests == 0 for m in host.modules)
+    master.send(make_message(0x610, bytes([0x40, 0x17, 0x10, 0, 0, 0, 0, 0])))
+    master.send(make_message(0x610, bytes([0x40, 0x17, 0x10, 0])))  # DLC 4: not an SDO frame
+    assert wait_for(lambda: host.sdo_rejected == 1)
+    answer = None
+    while (msg := master.recv(1.0)) is not None:
+        if msg.arbitration_id == 0x590:
+            answer = msg
+            break
+    assert answer is not None and struct.unpack_from("<H", bytes(answer.data), 4)[0] == 100
+    assert host.find(ValveModuleEmulator).objects.requests == 1
+    assert host.decoder.total_rejected == 0

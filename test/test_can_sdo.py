@@ -334,3 +334,21 @@ def test_sdo_and_the_pdo_hot_path_stay_apart(rig: Any) -> None:
     assert answer is not None and struct.unpack_from("<H", bytes(answer.data), 4)[0] == 100
     assert host.find(ValveModuleEmulator).objects.requests == 1
     assert host.decoder.total_rejected == 0
+
+
+def test_objects_the_dcf_does_not_list_are_still_read(rig: Any, tmp_path: Path) -> None:
+    """A vendor EDS may list only the mandatory 0x1018:01: the rest is read raw from the module."""
+    host, open_master = rig
+    master = _valve_bus(open_master)
+    text = od.default_eds("valve").read_text()
+    for sub in (2, 3, 4):
+        start = text.index(f"[1018sub{sub}]")
+        text = text[:start] + text[text.index("\n\n", start) + 2:]
+    path = tmp_path / "short_identity.eds"
+    path.write_text(text.replace("[1018]\nParameterName=Identity object\nObjectType=0x9\n"
+                                 "SubNumber=5", "[1018]\nParameterName=Identity object\n"
+                                 "ObjectType=0x9\nSubNumber=2"))
+    assert 2 not in od.load_od(path, 0x10)[od.IDENTITY]
+    report = configure_module(master, _valve_settings(eds_file=str(path)))
+    assert report.identity.product_code == od.VALVE_PRODUCT_CODE
+    assert report.identity.serial == 1

@@ -622,7 +622,7 @@ def test_fault_configure_without_module_is_refused_and_retried(ros_context: Any,
         assert rig.driver._state_label == "unconfigured"
         err = capfd.readouterr().err
         assert "configure refused: module configuration over SDO refused" in err
-        assert "0x1018:01 of the valve module (node 0x10) failed: no answer within 0.05 s" in err
+        assert "0x1018:00 of the valve module (node 0x10) failed: no answer within 0.05 s" in err
         rig.module.start()  # the module appears: the autostart retry configures and activates
         assert rig.settle(lambda: rig.driver._state_label == "active", 10.0)
         assert rig.module.heartbeat_period_s == CFG.heartbeat_period_s

@@ -222,18 +222,31 @@ class _Session:
                               "and not NMT-stopped?")
 
     def _var(self, idx: int, sub: int) -> Any:
-        entry = self.node.sdo[idx]
-        return entry if isinstance(entry, canopen.sdo.base.SdoVariable) else entry[sub]
+        """Return the SDO variable of ``idx:sub`` in the EDS/DCF, None if it is not there."""
+        try:
+            entry = self.node.sdo[idx]
+            return entry if isinstance(entry, canopen.sdo.base.SdoVariable) else entry[sub]
+        except KeyError:
+            return None
 
     def read(self, idx: int, sub: int = 0) -> int:
+        """Upload an integer object (one the EDS/DCF does not list: as little-endian bytes)."""
         try:
-            return int(self._var(idx, sub).raw)
+            var = self._var(idx, sub)
+            if var is None:
+                return int.from_bytes(self.node.sdo.upload(idx, sub), "little")
+            return int(var.raw)
         except SdoError as exc:
             raise self._fail("upload", idx, sub, exc) from exc
 
     def write(self, idx: int, sub: int, value: int) -> None:
+        """Download an integer object of the EDS/DCF (typed by it)."""
+        var = self._var(idx, sub)
+        if var is None:
+            raise SdoConfigError(f"{self.s.eds_path}: object {idx:#06x}:{sub:02x} is not in "
+                                 "the EDS/DCF, but the driver must write it")
         try:
-            self._var(idx, sub).raw = value
+            var.raw = value
         except SdoError as exc:
             raise self._fail("download", idx, sub, exc) from exc
         self.report.written.append(f"{idx:#06x}:{sub:02x} = {value:#x}")
@@ -244,7 +257,9 @@ class _Session:
 
 
 def _identity(ses: _Session, s: ModuleSettings) -> ModuleIdentity:
-    ident = ModuleIdentity(*(ses.read(IDENTITY, i) for i in (1, 2, 3, 4)))
+    # sub 1 is mandatory (CiA 301); 2..4 are optional: read those the module has
+    top = ses.read(IDENTITY, 0)
+    ident = ModuleIdentity(*(ses.read(IDENTITY, i) if i <= top else 0 for i in (1, 2, 3, 4)))
     for name, want, got in (("vendor id", s.vendor_id, ident.vendor_id),
                             ("product code", s.product_code, ident.product_code)):
         if want and want != got:

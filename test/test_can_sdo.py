@@ -352,3 +352,12 @@ def test_objects_the_dcf_does_not_list_are_still_read(rig: Any, tmp_path: Path) 
     report = configure_module(master, _valve_settings(eds_file=str(path)))
     assert report.identity.product_code == od.VALVE_PRODUCT_CODE
     assert report.identity.serial == 1
+
+
+def test_a_dcf_without_the_rpdo_objects_is_a_clear_refusal(tmp_path: Path) -> None:
+    text = od.default_eds("valve").read_text()
+    start = text.index("[1400sub2]")
+    path = tmp_path / "no_type.eds"
+    path.write_text(text[:start] + text[text.index("\n\n", start) + 2:])
+    with pytest.raises(SdoConfigError, match=r"0x1400:02 is not in the EDS/DCF"):
+        configure_module(None, _valve_settings(eds_file=str(path)))  # type: ignore[arg-type]

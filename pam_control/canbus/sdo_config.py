@@ -329,7 +329,10 @@ def configure_module(bus: can.BusABC, s: ModuleSettings) -> SdoReport:
         od = load_od(s.eds_path, s.node_id)
     except ValueError as exc:
         raise SdoConfigError(str(exc)) from None
-    check_od(od, s)
+    try:
+        check_od(od, s)
+    except KeyError as exc:
+        raise SdoConfigError(f"{s.eds_path}: {exc.args[0]}") from None
     report = SdoReport(eds=s.eds_path)
     network = canopen.Network(bus)
     node = canopen.RemoteNode(s.node_id, od)
@@ -338,6 +341,8 @@ def configure_module(bus: can.BusABC, s: ModuleSettings) -> SdoReport:
     notifier = can.Notifier(bus, network.listeners, NOTIFIER_CYCLE_S)
     try:
         _run(node, od, s, report)
+    except KeyError as exc:  # an object the EDS/DCF lacks (od_value, mapping_entries)
+        raise SdoConfigError(f"{s.eds_path}: {exc.args[0]}") from None
     finally:
         notifier.stop(max(1.0, 10 * NOTIFIER_CYCLE_S))
         network.nodes.clear()

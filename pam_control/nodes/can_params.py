@@ -184,4 +184,6 @@ def configure_module_over_sdo(bus: can.BusABC, values: dict[str, Any], kind: str
         return f"module configuration over SDO refused: {exc}", ""
     except (_can.CanError, OSError) as exc:
         return f"module configuration over SDO failed: CAN bus error: {exc}", ""
+    except Exception as exc:  # noqa: BLE001 - refuse configure with the reason, never crash it
+        return f"module configuration over SDO failed: {type(exc).__name__}: {exc}", ""
     return None, report.summary()

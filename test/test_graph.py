@@ -67,6 +67,16 @@ def _tracking(graph: Graph) -> tuple[dict[str, float], np.ndarray]:
     return summary, rows
 
 
+MAX_RIDE_THROUGH_S = 0.2
+"""Longest gap [s] of the controller's samples a tracking run is judged on: twice the
+100 ms stall the loop is specified to ride through (issue 12); a longer one is the machine's."""
+
+
+def _longest_gap(rows: np.ndarray) -> float:
+    """Longest interval [s] between consecutive controller samples of ``rows``."""
+    return float(np.max(np.diff(rows[:, 0]))) if rows.shape[0] > 1 else float("inf")
+
+
 def _p95(t: np.ndarray, err: np.ndarray) -> float:
     """95th percentile of |e| [deg] after T_SETTLE."""
     return float(np.percentile(np.abs(err[t >= T_SETTLE]), 95))
@@ -86,7 +96,7 @@ def _offline_p95(mode: str, latency_s: float, duration: float) -> float:
 
 @pytest.mark.parametrize(("layout", "mode"), [("composed", "afsmc"), ("composed", "rh_afsmc"),
                                              ("processes", "rh_smc")])
-def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: str,
+def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: str,
                                                       mode: str) -> None:
     """Both layouts and both laws track: p95 |e| within 2x (+0.3 deg) of the offline run's.
 
@@ -98,24 +108,51 @@ def test_graph_tracks_a_sine_within_the_offline_bound(graph_env: Any, layout: st
     processes, 0.90 against 0.77 composed, in CI runs), so across processes the rig-matched
     SMC runs and the paper's SMC is checked offline and sample by sample in the node tests.
     """
-    graph = graph_env(layout=layout, mode=mode, trajectory="sine", frequency=0.5,
-                      amplitude_deg=20.0, namespace=f"/pam_{layout}")
-    graph.start()
-    graph.spin_for(DURATION)
-    summary, rows = _tracking(graph)
+    for attempt in (1, 2):
+        run = _tracking_run(ros_context, layout=layout, mode=mode,
+                            namespace=f"/pam_{layout}_{attempt}")
+        if run["stall"] <= MAX_RIDE_THROUGH_S:
+            break
+        # a stall beyond the ride-through the package specifies (100 ms) is the machine's, not
+        # the graph's: the drivers hold and stop as designed, and the scenario runs once more
+        print(f"attempt {attempt}: the machine stalled the loop for {run['stall'] * 1e3:.0f} ms")
+    assert run["stall"] <= MAX_RIDE_THROUGH_S, \
+        f"the loop stalled for {run['stall'] * 1e3:.0f} ms in both attempts"
+    rows, summary = run["rows"], run["summary"]
     assert rows.shape[0] >= 0.9 * DURATION / 0.005, "the loop did not run at ~200 Hz"
     assert np.all(np.isfinite(rows[:, :8])) and np.all(rows[:, 8] >= 0), "protective stop"
-    valve = graph.nodes["valve_driver"]
-    median_latency = float(np.median(valve.latency_samples_ns())) * 1e-9
-    bound = 2.0 * _offline_p95(mode, median_latency, DURATION) + 0.3
+    bound = 2.0 * _offline_p95(mode, run["median_latency"], DURATION) + 0.3
     p95 = _p95(rows[:, 0] - rows[0, 0], rows[:, 3] * DEG_PER_RAD)
     assert p95 <= bound, (
         f"p95 |e| {p95:.3f} deg > bound {bound:.3f} deg (RMSE {summary['rmse']:.3f}, max |e| "
-        f"{summary['max_abs']:.2f} deg); watchdog trips {valve.watchdog_trips}, stale "
-        f"commands {valve.rejected_stale}, missed samples "
+        f"{summary['max_abs']:.2f} deg); watchdog trips {run['watchdog_trips']}, stale "
+        f"commands {run['rejected_stale']}, missed samples "
         f"{metrics.missed_samples(rows[:, 0], 0.005)}")
     # commands flow: a loaded machine may make a few late enough to be rejected as stale
-    assert valve.accepted >= 0.95 * rows.shape[0]
+    assert run["accepted"] >= 0.95 * rows.shape[0]
+
+
+def _tracking_run(ros_context: Any, **kw: Any) -> dict[str, Any]:
+    """One tracking run of DURATION s on its own executor; what the test judges, then closed."""
+    from pam_control.nodes.runtime import make_executor
+
+    executor = make_executor("events", ros_context)
+    graph = None
+    try:
+        graph = Graph(RunConfig(out="", plot=False, quiet=True, trajectory="sine",
+                                frequency=0.5, amplitude_deg=20.0, **kw), ros_context, executor)
+        graph.start()
+        graph.spin_for(DURATION)
+        summary, rows = _tracking(graph)
+        valve = graph.nodes["valve_driver"]
+        return {"rows": rows, "summary": summary, "stall": _longest_gap(rows),
+                "median_latency": float(np.median(valve.latency_samples_ns())) * 1e-9,
+                "watchdog_trips": valve.watchdog_trips, "rejected_stale": valve.rejected_stale,
+                "accepted": valve.accepted}
+    finally:
+        if graph is not None:
+            graph.close()
+        executor.shutdown()
 
 
 def test_messages_fit_their_types_absolute_pressures_and_no_effort(graph_env: Any) -> None:

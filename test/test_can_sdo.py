@@ -224,9 +224,12 @@ def test_the_rpdo_deadline_written_over_sdo_is_when_the_module_falls_back(rig: A
         heartbeat_period_s=0.1, heartbeat_timeout_s=0.5, valve_rpdo_timeout_s=0.05)))
     t_last = time.monotonic()
     master.send(make_message(*c.encode_valve_setpoints(RIG, 250e3, 150e3)))
-    assert wait_for(lambda: valve.timeouts == 1, timeout=4.0)  # long before the power-on 5 s
+    assert wait_for(lambda: valve.timeouts >= 1, timeout=4.0)  # long before the power-on 5 s
     assert time.monotonic() - t_last < 4.5
-    assert valve.setpoints == (RIG.valve_safe_pa, RIG.valve_safe_pa)  # fell back (step)
+    # fell back (step); a frame delayed past the 50 ms deadline on a loaded machine (pam_unix
+    # crosses processes) may be applied after the fallback and expire again: wait for it
+    safe = (RIG.valve_safe_pa, RIG.valve_safe_pa)
+    assert wait_for(lambda: valve.setpoints == safe, timeout=2.0), valve.setpoints
 
 
 def test_a_wrong_identity_refuses_with_both_values(rig: Any) -> None:

@@ -5,12 +5,7 @@
     autostart: true               # read-only; false when a lifecycle manager drives transitions
     sample_period: 0.005          # [s] read-only; the loop's sampling clock (steady timer)
     sample_timeout: 0.002         # [s] longest wait for the ADC answer to a SYNC
-    calibration:                  # theta = direction * (counts - offset_counts) * rad_per_count
-      offset_counts: 2048.0       # [counts] reading at theta = 0
-      rad_per_count: 0.0011504855909142309  # [rad] 270 deg / 4096 counts
-      direction: 1                # +1 | -1
-      min_counts: 1               # [counts] plausible range: the rails mean an open/shorted wiper
-      max_counts: 4094            # [counts]
+    # calibration.*: in the joint description, config/joint.yaml
     velocity_cutoff: 10.0         # low-pass of the backward difference [Hz] (JointState.velocity)
     max_consecutive_misses: 3     # missed samples in a row before ERROR (one miss: WARN)
     heartbeat_timeout: 0.35       # [s] ADC module heartbeat consumer time

@@ -12,3 +12,9 @@
       p0: 200000.0               # [Pa] gauge, mean muscle pressure P0 of Eq. 1 (P1 = P0 + dP,
                                  # P2 = P0 - dP): valve_driver, afsmc_controller, identify
       ambient_pressure: 101325.0 # [Pa] absolute = gauge + this (pressure topics are absolute)
+    calibration:                 # the potentiometer (angle_sensor; read-only while active):
+      offset_counts: 2048.0      # [counts] reading at theta = 0;  theta = direction *
+      rad_per_count: 0.0011504855909142309  # [rad]  (counts - offset_counts) * rad_per_count
+      direction: 1               # +1 | -1 (dP > 0, P1 > P2, must turn theta positive)
+      min_counts: 1              # [counts] plausible range: the rails mean an open/shorted wiper
+      max_counts: 4094           # [counts]

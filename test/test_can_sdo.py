@@ -16,6 +16,7 @@ from typing import Any
 import can
 import canopen
 import pytest
+from pam_test_utils import wait_until
 
 from pam_control.canbus import codec as c
 from pam_control.canbus import objdict as od
@@ -46,12 +47,7 @@ class Plant:
 
 
 def wait_for(pred: Callable[[], bool], timeout: float = 3.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.002)
-    return pred()
+    return wait_until(pred, timeout, period=0.002)
 
 
 def _filters(*ids: int) -> list[dict[str, Any]]:

@@ -8,7 +8,7 @@
     initial_theta: 0.0            # [rad] read-only; start at rest here, P0/P0
     load_mass: -1.0               # [kg] runtime: sudden load (Fig. 9); -1 = the preset's load
     true_state_period: 0.005      # [s] read-only; ~/true_state period, 0 = off
-    valve_fallback_ramp: 25000.0  # [Pa/s] read-only; emulated valve module fallback ramp (0 = step)
+    valve_fallback_ramp: 25000.0  # [Pa/s] read-only; emulated module's power-on fallback ramp (0x2001; the driver writes can.valve_fallback_ramp_pa_s)
     # CAN bus, read-only; must be identical in every CAN-side node on one bus
     # (msg_docs/can_protocol.md). interface: virtual | socketcan | pcan | kvaser | ...
     can:
@@ -26,3 +26,4 @@
       valve_p_max_pa: 600000.0    # [Pa]
       valve_safe_pa: 200000.0     # [Pa] module's own safe output (boot, NMT stop, RPDO timeout)
       valve_rpdo_timeout_s: 0.1   # [s] module's RPDO deadline
+      valve_fallback_ramp_pa_s: 25000.0  # [Pa/s] module's fallback ramp to valve_safe_pa (0x2001; 0 = step)

@@ -40,6 +40,7 @@
       valve_p_max_pa: 600000.0    # [Pa]
       valve_safe_pa: 200000.0     # [Pa] module's own safe output (boot, NMT stop, RPDO timeout)
       valve_rpdo_timeout_s: 0.1   # [s] module's RPDO deadline
+      valve_fallback_ramp_pa_s: 25000.0  # [Pa/s] module's fallback ramp to valve_safe_pa (0x2001; 0 = step)
     # CANopen: SDO configuration of the module on configure, read-only (msg_docs/valve_driver.md,
     # msg_docs/can_protocol.md "SDO and the object dictionary")
     canopen:

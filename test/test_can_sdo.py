@@ -191,16 +191,20 @@ def test_a_stopped_module_does_not_answer_sdo(rig: Any) -> None:
 
 
 # --- the driver's configuration ------------------------------------------------------------------
-def test_configure_writes_heartbeat_and_rpdo_deadline_and_reads_identity(rig: Any) -> None:
+def test_configure_writes_heartbeat_rpdo_deadline_fallback_ramp_and_reads_identity(
+        rig: Any) -> None:
     host, open_master = rig
     master = _valve_bus(open_master)
-    cfg = CanConfig(heartbeat_period_s=0.2, heartbeat_timeout_s=0.6, valve_rpdo_timeout_s=0.05)
-    report = configure_module(master, _valve_settings(cfg))
+    cfg = CanConfig(heartbeat_period_s=0.2, heartbeat_timeout_s=0.6, valve_rpdo_timeout_s=0.05,
+                    valve_fallback_ramp_pa_s=30e3)
     valve = host.find(ValveModuleEmulator)
+    assert valve.fallback_ramp_pa_s == 0.0  # the fixture's module powers on stepping
+    report = configure_module(master, _valve_settings(cfg))
     assert (valve.heartbeat_period_s, valve.rpdo_timeout_s) == (0.2, 0.05)
+    assert valve.fallback_ramp_pa_s == 30e3
     assert report.identity.vendor_id == od.VENDOR_ID
     assert report.identity.product_code == od.VALVE_PRODUCT_CODE
-    assert report.written == ["0x1017:00 = 0xc8", "0x1400:05 = 0x32"]
+    assert report.written == ["0x1017:00 = 0xc8", "0x1400:05 = 0x32", "0x2001:00 = 0x7530"]
     assert "pam_valve_module.eds" in report.summary()
     again = configure_module(master, _valve_settings(cfg))
     assert again.written == []  # already right: nothing written
@@ -351,6 +355,33 @@ def test_objects_the_dcf_does_not_list_are_still_read(rig: Any, tmp_path: Path) 
     report = configure_module(master, _valve_settings(eds_file=str(path)))
     assert report.identity.product_code == od.VALVE_PRODUCT_CODE
     assert report.identity.serial == 1
+
+
+def test_a_module_without_a_settable_fallback_ramp_is_configured_without_it(
+        rig: Any, tmp_path: Path) -> None:
+    """0x2001 is optional: a vendor EDS without it is not refused and the object not written."""
+    host, open_master = rig
+    master = _valve_bus(open_master)
+    text = od.default_eds("valve").read_text()
+    start = text.index("[2001]")
+    text = text[:start] + text[text.index("\n\n", start) + 2:]
+    path = tmp_path / "no_ramp.eds"
+    path.write_text(text.replace("SupportedObjects=2\n1=0x2000\n2=0x2001", "SupportedObjects=1"
+                                 "\n1=0x2000"))
+    assert od.FALLBACK_RAMP_OBJECT not in od.load_od(path, 0x10)
+    report = configure_module(master, _valve_settings(eds_file=str(path)))
+    assert not any(w.startswith("0x2001") for w in report.written)
+    assert host.find(ValveModuleEmulator).fallback_ramp_pa_s == 0.0  # left as it powered on
+
+
+def test_an_nmt_reset_restores_the_power_on_fallback_ramp(rig: Any) -> None:
+    host, open_master = rig
+    master = _valve_bus(open_master)
+    valve = host.find(ValveModuleEmulator)
+    configure_module(master, _valve_settings())
+    assert valve.fallback_ramp_pa_s == RIG.valve_fallback_ramp_pa_s
+    send_nmt(master, RIG, c.NMT_RESET_NODE, RIG.valve_node_id)
+    assert wait_for(lambda: valve.fallback_ramp_pa_s == 0.0)
 
 
 def test_a_dcf_without_the_rpdo_objects_is_a_clear_refusal(tmp_path: Path) -> None:

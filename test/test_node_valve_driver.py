@@ -25,7 +25,7 @@ import pytest
 from pam_test_utils import spin_for, spin_until, wait_until
 
 from pam_control.canbus.bus import open_bus
-from pam_control.canbus.codec import CanConfig, decode_valve_setpoints
+from pam_control.canbus.codec import VALVE_STATUS_RPDO_TIMEOUT, CanConfig, decode_valve_setpoints
 from pam_control.canbus.devices import ValveModuleEmulator
 from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA
 from pam_control.core.joint import AMBIENT_PA
@@ -434,6 +434,79 @@ def test_fault_controller_stall_within_the_hold_resumes_bumplessly(physics_rig: 
     assert rig.probe.peak(since=0.0) < 5.0  # the joint never moved
 
 
+def _module_dp(rig: Any) -> float:
+    p1, p2 = rig.module.setpoints
+    return 0.5 * (p1 - p2)
+
+
+def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
+        physics_rig: Any, capfd: Any) -> None:
+    """The driver stalls 0.4 s in its stop ramp: it goes on from the module's fallback output.
+
+    Past the module's 100 ms RPDO deadline the module's own ramp (25 kPa/s) moves the outputs
+    on; the driver, back, continues from where that ramp has taken them (EMCY 0x8250 and its
+    time), not from its own last pair 7 kPa behind: no step back, no kick of the joint.
+    """
+    rig = physics_rig()
+    rig.start_at(50e3)
+    rig.stream(50e3, 0.05)
+    assert rig.wait_state("ramping", 1.0)
+    spin_for(rig.executor, 0.3)
+    rig.frames()
+    t_stall = time.monotonic()
+    time.sleep(0.4)  # nothing spins the driver: its process is stalled
+    dp_module = _module_dp(rig)
+    last_written = rig.driver._guard.applied_dp
+    assert rig.module.timeouts == 1 and dp_module < last_written - 2e3  # the module went on
+    assert rig.wait_state("safe", 5.0)
+    frames = rig.frames()
+    dps = [0.5 * (p1 - p2) for _, p1, p2 in frames]
+    # the first pair after the stall is the module's output (it ramped on for a few ms more
+    # before the driver's first write), never the driver's own pair from before the stall
+    assert dp_module - 1.5e3 <= dps[0] <= dp_module + 200.0, (dps[0], dp_module, last_written)
+    ramp_checks(frames, dps[0])
+    peak = rig.probe.peak(since=t_stall)
+    show(capfd, f"driver stall of 0.4 s mid-stop: module at {dp_module * 1e-3:.1f} kPa, driver "
+         f"resumed at {dps[0] * 1e-3:.1f} kPa (its own pair {last_written * 1e-3:.1f}); peak "
+         f"joint speed {peak:.1f} deg/s")
+    assert peak < RT_SPEED_BOUND
+    assert rig.driver.module_fallbacks == 1
+    assert rig.settle(lambda: rig.diag_says("module_fallback") or rig.diag_says("fell back"),
+                      2.0)
+    assert "valve module fell back to its safe output (EMCY 0x8250" in capfd.readouterr().err
+    assert rig.driver._guard.latched is None  # not latched: the controller may come back
+
+
+def test_fault_driver_stall_while_tracking_resumes_from_the_modules_fallback(
+        physics_rig: Any, capfd: Any) -> None:
+    """The driver stalls 0.4 s while tracking 50 kPa: commands resume from the module's output.
+
+    The module fell back meanwhile; the commands come back by the slew from its output, not by
+    a step back to 50 kPa.
+    """
+    rig = physics_rig(max_command_age=0.05)
+    rig.start_at(50e3)
+    rig.frames()
+    t_stall = time.monotonic()
+    time.sleep(0.4)  # the whole process (driver and controller) is stalled
+    dp_module = _module_dp(rig)
+    assert rig.module.timeouts == 1 and dp_module < 50e3 - 5e3
+    rig.stream(50e3, 0.2)
+    assert "resuming" in [s.split(":")[0] for s in rig.states]
+    end = time.monotonic() + 3.0
+    while rig.driver._guard.state != "tracking" and time.monotonic() < end:
+        rig.stream(50e3, 0.05)
+    assert rig.driver._guard.state == "tracking"
+    dps = [0.5 * (p1 - p2) for _, p1, p2 in rig.frames()]
+    assert dp_module - 1.5e3 <= dps[0] <= dp_module + 1.5e3, (dps[0], dp_module)
+    assert all(b >= a - 1.0 for a, b in zip(dps, dps[1:], strict=False))  # a slew up, no dip
+    peak = rig.probe.peak(since=t_stall)
+    show(capfd, f"driver stall of 0.4 s while tracking: module at {dp_module * 1e-3:.1f} kPa, "
+         f"first write {dps[0] * 1e-3:.1f} kPa; peak joint speed {peak:.1f} deg/s")
+    assert peak < RT_SPEED_BOUND
+    assert rig.driver.module_fallbacks == 1
+
+
 def test_fault_deactivate_ramps_and_reactivation_recovers(physics_rig: Any, capfd: Any) -> None:
     rig = physics_rig()
     rig.start_at(-50e3)
@@ -450,7 +523,7 @@ def test_fault_deactivate_ramps_and_reactivation_recovers(physics_rig: Any, capf
     assert peak < RT_SPEED_BOUND
     spin_for(rig.executor, 0.05)
     assert {(p1, p2) for _, p1, p2 in rig.frames()} == {(P0, P0)}  # held while inactive
-    assert rig.driver.trigger_activate().value == 0 or True
+    rig.driver.trigger_activate()
     assert rig.driver._state_label == "active" and rig.driver._guard.state == "idle"
     n = rig.driver.accepted
     rig.command(-5e3)
@@ -645,9 +718,15 @@ def test_fault_driver_loss_leaves_the_module_ramp_in_charge(physics_rig: Any, ca
     """The driver's process hangs or dies: the module's own fallback ramps (not a step)."""
     rig = physics_rig()
     rig.start_at(50e3)
+    # a machine stall inside start_at can have fired an earlier deadline: track again first
+    for _ in range(3):
+        if not rig.module.status & VALVE_STATUS_RPDO_TIMEOUT:
+            break
+        rig.stream(50e3, 0.1)
+    n0 = rig.module.timeouts
     # the driver is gone: nothing spins it, nothing writes; the module's RPDO deadline fires
     t0 = time.monotonic()
-    assert wait_until(lambda: rig.module.timeouts == 1, 1.0)
+    assert wait_until(lambda: rig.module.timeouts == n0 + 1, 1.0)
     t_fallback = time.monotonic()
     assert 0.05 <= t_fallback - t0 <= 0.6
     assert wait_until(lambda: rig.module.ramp is None and rig.module.setpoints == (P0, P0), 4.0)

@@ -163,3 +163,56 @@ def test_a_stalled_writer_continues_the_ramp_instead_of_jumping() -> None:
     g.written(pair)
     assert before - g.applied_dp <= CFG.stop_rate * 0.010 * 1.001
     assert g.state == RAMPING
+
+
+def _tracking_at(t: float, dp: float = 50e3) -> ValveGuard:
+    g = ValveGuard(CFG)
+    g.activate()
+    g.written((200e3, 200e3), t - 0.1)
+    v = g.command(dp, int(t * 1e9), int(t * 1e9), t)
+    assert v.write is not None
+    g.written(v.write, t)
+    return g
+
+
+@pytest.mark.parametrize("enter", [TRACKING, HOLD, RAMPING])
+def test_a_module_fallback_rebases_the_guard_on_the_modules_ramp(enter: str) -> None:
+    """Closed form: the module ramped (250, 150) kPa towards (200, 200) at 25 kPa/s for 0.2 s."""
+    g = _tracking_at(1.0)
+    if enter == HOLD:
+        assert g.watchdog(1.02, "watchdog") and g.state == HOLD
+    elif enter == RAMPING:
+        g.stop("~/stop", 1.0, latch=False)
+        assert g.state == RAMPING
+    pair = g.module_fell_back(1.1, 1.3, 25e3)
+    assert pair == pytest.approx((245e3, 155e3))
+    assert g.applied == pair and g.t_applied == 1.3
+    assert g.state == RAMPING and g.latched is None and "fell back" in (g.stop_reason or "")
+    pairs = run(g, 1.3, 4.0)
+    assert pairs[0] == pytest.approx((245e3, 155e3))  # continues from the module's output
+    assert all(b[0] <= a[0] + 1e-6 for a, b in zip(pairs, pairs[1:], strict=False))
+    assert pairs[-1] == (200e3, 200e3) and g.state == SAFE
+
+
+def test_a_stale_fallback_report_changes_nothing() -> None:
+    """An EMCY from before the last write (that write ended the module's fallback) is stale."""
+    g = _tracking_at(1.0)
+    assert g.module_fell_back(0.95, 1.3, 25e3) is None
+    assert g.state == TRACKING and g.applied == (250e3, 150e3)
+
+
+def test_a_stepping_module_leaves_the_guard_at_the_safe_pair() -> None:
+    g = _tracking_at(1.0)
+    assert g.module_fell_back(1.1, 1.12, 0.0) == (200e3, 200e3)
+    assert run(g, 1.12, 1.2)[-1] == (200e3, 200e3) and g.state == SAFE
+
+
+def test_commands_after_a_fallback_resume_by_the_slew_from_the_modules_output() -> None:
+    g = _tracking_at(1.0)
+    g.module_fell_back(1.1, 1.3, 25e3)  # module at dP 45 kPa
+    v = g.command(50e3, int(1.305e9), int(1.305e9), 1.305)
+    assert g.state == "resuming" and v.write is not None
+    assert 0.5 * (v.write[0] - v.write[1]) == pytest.approx(45e3)  # from there, not 50 kPa
+    g.written(v.write, 1.305)
+    v = g.command(50e3, int(1.31e9), int(1.31e9), 1.31)
+    assert 0.5 * (v.write[0] - v.write[1]) == pytest.approx(45e3 + 25e3 * 0.005)  # slew step

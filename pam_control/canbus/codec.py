@@ -37,6 +37,8 @@ __all__ = [
     "ADC_STATUS_SENSOR_FAULT",
     "EMCY_ERROR_RESET",
     "EMCY_RPDO_TIMEOUT",
+    "FALLBACK_RAMP_MAX_PA_S",
+    "FALLBACK_RAMP_PA_S",
     "NMT_ENTER_PRE_OPERATIONAL",
     "NMT_RESET_COMMUNICATION",
     "NMT_RESET_NODE",
@@ -107,6 +109,13 @@ EMCY_ERROR_RESET = 0x0000
 """EMCY error code 'error reset / no error' (CiA 301)."""
 EMCY_RPDO_TIMEOUT = 0x8250
 """EMCY error code 'RPDO timeout' (CiA 301, communication: protocol error)."""
+
+FALLBACK_RAMP_PA_S = 25e3
+"""Default rate [Pa/s] of the valve module's linear fallback ramp: 25 kPa/s ≤
+``stop_rate(30 °/s, margin=LINEAR_MARGIN)`` = 25.2 kPa/s, so the joint stays under 30 °/s
+(derivation in :mod:`pam_control.canbus.ramp`)."""
+FALLBACK_RAMP_MAX_PA_S = 1e8
+"""Largest fallback ramp rate [Pa/s] (object 0x2001 is UNSIGNED32 Pa/s; 1e8 is a step)."""
 
 # --- status bits -----------------------------------------------------------------------------
 VALVE_STATUS_P1_CLAMPED = 0x01
@@ -227,6 +236,11 @@ class CanConfig:
     valve_rpdo_timeout_s
         RPDO deadline of the valve module in s (CiA 301 RPDO event timer 0x1400 sub 5).
         Default 0.1.
+    valve_fallback_ramp_pa_s
+        Rate of the valve module's own ramp to ``valve_safe_pa`` after the RPDO deadline
+        [Pa/s per channel] (object 0x2001; 0 = the module steps). The valve driver writes it
+        on configure and, when the module reports a fallback (EMCY 0x8250), continues its stop
+        from where this ramp has taken the outputs. Default 25 kPa/s.
     adc_bits
         Resolution of the ADC module, bits (valid counts 0..2**adc_bits-1). Default 12.
     autostart
@@ -252,6 +266,7 @@ class CanConfig:
     valve_p_max_pa: float = 600e3
     valve_safe_pa: float = 200e3
     valve_rpdo_timeout_s: float = 0.1
+    valve_fallback_ramp_pa_s: float = FALLBACK_RAMP_PA_S
     adc_bits: int = 12
     autostart: bool = False
     emcy_enabled: bool = True
@@ -289,6 +304,8 @@ class CanConfig:
             )
         _check_float("valve_safe_pa", self.valve_safe_pa, self.valve_p_min_pa, self.valve_p_max_pa)
         _check_float("valve_rpdo_timeout_s", self.valve_rpdo_timeout_s, 0.0, 65.535, lo_open=True)
+        _check_float("valve_fallback_ramp_pa_s", self.valve_fallback_ramp_pa_s, 0.0,
+                     FALLBACK_RAMP_MAX_PA_S)
         _check_int("adc_bits", self.adc_bits, 1, 16)
         for name in ("autostart", "emcy_enabled"):
             if not isinstance(getattr(self, name), bool):

@@ -56,6 +56,7 @@ from pam_control.canbus.codec import (
     ADC_STATUS_SENSOR_FAULT,
     EMCY_ERROR_RESET,
     EMCY_RPDO_TIMEOUT,
+    FALLBACK_RAMP_PA_S,
     NMT_ENTER_PRE_OPERATIONAL,
     NMT_RESET_COMMUNICATION,
     NMT_RESET_NODE,
@@ -84,6 +85,7 @@ from pam_control.canbus.codec import (
 )
 from pam_control.canbus.inproc import InProcessBus
 from pam_control.canbus.objdict import (
+    FALLBACK_RAMP_OBJECT,
     HEARTBEAT_TIME,
     RPDO1_COMM,
     SYNC_COB_ID,
@@ -95,10 +97,6 @@ from pam_control.canbus.sdo_server import ModuleDictionary
 __all__ = ["AdcModuleEmulator", "DeviceHost", "FALLBACK_RAMP_PA_S", "Plant",
            "ValveModuleEmulator"]
 
-FALLBACK_RAMP_PA_S = 25e3
-"""Default rate [Pa/s] of the valve module's linear fallback ramp: 25 kPa/s ≤
-``stop_rate(30 °/s, margin=LINEAR_MARGIN)`` = 25.2 kPa/s, so the joint stays under 30 °/s
-(derivation in :mod:`pam_control.canbus.ramp`)."""
 FALLBACK_UPDATE_S = 0.005
 """Output update period [s] of the valve module while it ramps."""
 
@@ -354,6 +352,8 @@ class ValveModuleEmulator(_ModuleEmulator):
         self.status = VALVE_STATUS_SAFE_OUTPUT
         self.timeouts = 0
         self.fallback_ramp_pa_s = fallback_ramp_pa_s
+        """Fallback ramp rate [Pa/s] now (0x2001; 0 = step; power-on: the constructor's)."""
+        self._power_on_ramp_pa_s = fallback_ramp_pa_s
         self.ramp: PressureRamp | None = None
         """The fallback ramp in progress (None when not ramping)."""
         self._deadline = _INF
@@ -478,6 +478,8 @@ class ValveModuleEmulator(_ModuleEmulator):
             return self.cfg.valve_tpdo_id
         if index == 0x2000:
             return self.status
+        if index == FALLBACK_RAMP_OBJECT:
+            return round(self.fallback_ramp_pa_s)
         if index == 0x6411 and subindex in (1, 2):
             return round(self.setpoints[subindex - 1] / self.cfg.pressure_pa_per_count)
         if index == 0x6444 and subindex in (1, 2):
@@ -489,10 +491,14 @@ class ValveModuleEmulator(_ModuleEmulator):
             # CiA 301: event timer 0 = not used; takes effect from the next RPDO on
             self.rpdo_timeout_s = value / 1000.0 if value else _INF
             return
+        if index == FALLBACK_RAMP_OBJECT:
+            self.fallback_ramp_pa_s = float(value)  # takes effect from the next fallback on
+            return
         super()._sdo_write(index, subindex, value)
 
     def _power_on(self) -> None:
         self.rpdo_timeout_s = self.cfg.valve_rpdo_timeout_s
+        self.fallback_ramp_pa_s = self._power_on_ramp_pa_s
         super()._power_on()
 
     def stats(self) -> dict[str, int]:

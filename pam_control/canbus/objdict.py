@@ -26,9 +26,9 @@ if TYPE_CHECKING:
     import canopen
 
 __all__ = [
-    "ADC", "ADC_PRODUCT_CODE", "EDS_FILES", "HEARTBEAT_TIME", "IDENTITY", "KINDS",
-    "PDO_LAYOUTS", "RPDO1_COMM", "RPDO1_MAP", "SYNC_COB_ID", "TPDO1_COMM", "TPDO1_MAP", "VALVE",
-    "VALVE_PRODUCT_CODE", "VENDOR_ID", "abort_text", "default_eds", "eds_dir", "load_od",
+    "ADC", "ADC_PRODUCT_CODE", "EDS_FILES", "FALLBACK_RAMP_OBJECT", "HEARTBEAT_TIME", "IDENTITY",
+    "KINDS", "PDO_LAYOUTS", "RPDO1_COMM", "RPDO1_MAP", "SYNC_COB_ID", "TPDO1_COMM", "TPDO1_MAP",
+    "VALVE", "VALVE_PRODUCT_CODE", "VENDOR_ID", "abort_text", "default_eds", "eds_dir", "load_od",
     "mapping_entries", "mapping_layout", "od_value",
 ]
 
@@ -54,6 +54,9 @@ RPDO1_MAP = 0x1600
 TPDO1_COMM = 0x1800
 """TPDO1 communication: sub 1 COB-ID, sub 2 transmission type, sub 3 inhibit, sub 5 timer."""
 TPDO1_MAP = 0x1A00
+FALLBACK_RAMP_OBJECT = 0x2001
+"""Valve module (manufacturer object): rate of its fallback ramp to the safe output [Pa/s per
+channel], UNSIGNED32, 0 = step (the module's 'output ramp' beside CiA 401's error value)."""
 
 PDO_LAYOUTS: dict[tuple[str, int], tuple[int, ...]] = {
     (VALVE, RPDO1_MAP): (16, 16),

@@ -11,8 +11,9 @@
 3. writes, where the module's value differs: the heartbeat producer time 0x1017, the PDO
    communication parameters (COB-IDs from ``can.*``, via the CiA 301 disable-then-set sequence;
    transmission types: RPDO event-driven 254/255, TPDO synchronous 1), the valve RPDO deadline
-   0x1400:05, the PDO mappings of the EDS/DCF (disable, sub 0 = 0, entries, sub 0 = n,
-   enable), then every other writable value the DCF sets (``ParameterValue``).
+   0x1400:05 and fallback ramp rate 0x2001 (if the EDS/DCF has it), the PDO mappings of the
+   EDS/DCF (disable, sub 0 = 0, entries, sub 0 = n, enable), then every other writable value
+   the DCF sets (``ParameterValue``).
 
 It uses ``canopen.Network(bus)`` + ``RemoteNode`` and a ``can.Notifier`` on the node's bus only
 for the duration of the call: the Notifier is stopped (joined) before it returns, so the
@@ -35,6 +36,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoError
 from pam_control.canbus.codec import CanConfig
 from pam_control.canbus.objdict import (
     ADC,
+    FALLBACK_RAMP_OBJECT,
     HEARTBEAT_TIME,
     IDENTITY,
     PDO_LAYOUTS,
@@ -56,6 +58,9 @@ __all__ = ["ModuleIdentity", "ModuleSettings", "SdoConfigError", "SdoReport", "c
 
 NOTIFIER_CYCLE_S = 0.02
 """Longest ``bus.recv`` wait of the temporary Notifier: bounds how long stopping it takes."""
+OPTIONAL_TARGETS = frozenset({(FALLBACK_RAMP_OBJECT, 0)})
+"""Objects written only if the EDS/DCF has them: a module without a settable fallback ramp
+does what it does, and ``can.valve_fallback_ramp_pa_s`` must say what that is (0 = a step)."""
 _COB_INVALID = 0x80000000
 _RPDO_ASYNC = (254, 255)
 
@@ -94,6 +99,8 @@ class ModuleSettings:
         TPDO1 COB-ID (0x1800:01).
     rpdo_cob_id, rpdo_deadline_ms
         Valve only: RPDO1 COB-ID (0x1400:01) and event timer = deadline (0x1400:05) [ms].
+    fallback_ramp_pa_s
+        Valve only: rate of the module's fallback ramp (0x2001) [Pa/s], 0 = step.
     eds_file
         EDS/DCF of the module; empty = the package's.
     timeout_s
@@ -110,6 +117,7 @@ class ModuleSettings:
     rpdo_deadline_ms: int | None = None
     eds_file: str = ""
     timeout_s: float = 0.3
+    fallback_ramp_pa_s: int | None = None
 
     @property
     def eds_path(self) -> str:
@@ -146,14 +154,15 @@ def settings_for(kind: str, cfg: CanConfig, *, vendor_id: int, product_code: int
     """Return the settings of the ``kind`` module from a driver's :class:`CanConfig` and parameters.
 
     Heartbeat time from ``cfg.heartbeat_period_s``, COB-IDs from ``cfg``, and for the valve
-    module the RPDO deadline from ``cfg.valve_rpdo_timeout_s``.
+    module the RPDO deadline from ``cfg.valve_rpdo_timeout_s`` and the fallback ramp rate from
+    ``cfg.valve_fallback_ramp_pa_s``.
     """
     hb = _ms(cfg.heartbeat_period_s, "can.heartbeat_period_s")
     if kind == VALVE:
         return ModuleSettings(VALVE, cfg.valve_node_id, vendor_id, product_code, hb,
                               cfg.valve_tpdo_id, cfg.valve_rpdo_id,
                               _ms(cfg.valve_rpdo_timeout_s, "can.valve_rpdo_timeout_s"),
-                              eds_file, timeout_s)
+                              eds_file, timeout_s, round(cfg.valve_fallback_ramp_pa_s))
     if kind == ADC:
         return ModuleSettings(ADC, cfg.adc_node_id, vendor_id, product_code, hb,
                               cfg.adc_tpdo_id, None, None, eds_file, timeout_s)
@@ -168,6 +177,8 @@ def _targets(s: ModuleSettings) -> dict[tuple[int, int], int]:
         t[(RPDO1_COMM, 1)] = s.rpdo_cob_id
     if s.rpdo_deadline_ms is not None:
         t[(RPDO1_COMM, 5)] = s.rpdo_deadline_ms
+    if s.fallback_ramp_pa_s is not None:
+        t[(FALLBACK_RAMP_OBJECT, 0)] = s.fallback_ramp_pa_s
     return t
 
 
@@ -193,6 +204,8 @@ def check_od(od: Any, s: ModuleSettings) -> None:
             obj = od[idx] if isinstance(od[idx], canopen.objectdictionary.ODVariable) \
                 else od[idx][sub]
         except KeyError:
+            if (idx, sub) in OPTIONAL_TARGETS:
+                continue
             raise SdoConfigError(f"{s.eds_path}: object {idx:#06x}:{sub:02x} missing "
                                  "(the driver writes it)") from None
         if obj.value is not None and obj.value != value:
@@ -312,6 +325,8 @@ def _run(node: Any, od: Any, s: ModuleSettings, report: SdoReport) -> None:
         _pdo(ses, RPDO1_COMM, RPDO1_MAP, s.rpdo_cob_id, mapping_entries(od, RPDO1_MAP),
              int(od_value(od, RPDO1_COMM, 2)))
         ses.ensure(RPDO1_COMM, 5, s.rpdo_deadline_ms)
+        if s.fallback_ramp_pa_s is not None and FALLBACK_RAMP_OBJECT in od:
+            ses.ensure(FALLBACK_RAMP_OBJECT, 0, s.fallback_ramp_pa_s)
     _apply_dcf(ses, od, set(_targets(s)))
 
 

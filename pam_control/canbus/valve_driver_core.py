@@ -20,7 +20,15 @@ from typing import Any, Protocol
 import can
 
 from pam_control.canbus.client import ValveClient, await_module, drain
-from pam_control.canbus.codec import CanConfig, CodecError, Emcy, FrameDecoder, Record
+from pam_control.canbus.codec import (
+    EMCY_RPDO_TIMEOUT,
+    VALVE_STATUS_RPDO_TIMEOUT,
+    CanConfig,
+    CodecError,
+    Emcy,
+    FrameDecoder,
+    Record,
+)
 from pam_control.canbus.valve_guard import (
     HOLD,
     IDLE,
@@ -39,7 +47,7 @@ from pam_control.core.metrics import LatencyRing
 __all__ = ["COUNTERS", "DriverIO", "ValveDriverCore"]
 
 COUNTERS = ("accepted", "rejected_nonfinite", "rejected_stale", "refused", "stops",
-            "watchdog_trips", "bus_errors")
+            "watchdog_trips", "bus_errors", "module_fallbacks")
 """The driver's event counters (``/diagnostics`` values, attributes of the core)."""
 
 
@@ -99,6 +107,7 @@ class ValveDriverCore:
             setattr(self, name, 0)
         self._reported: dict[str, int] = {}
         self._poll_t = (time.monotonic(), 0)
+        self._draining = False
 
     def attach(self, bus: can.BusABC, cfg: CanConfig, guard: ValveGuard, owner: OwnerLock,
                heartbeat_timeout: float, ros_ns: int) -> None:
@@ -121,6 +130,7 @@ class ValveDriverCore:
         :meth:`~pam_control.canbus.valve_guard.ValveGuard.command_abs`.
         """
         guard = self.guard
+        self._catch_up()
         before = guard.state
         latched_before = guard.latched is not None
         verdict = guard.command_abs(p1_abs, stamp_ns, now_ns, time.monotonic())
@@ -154,7 +164,7 @@ class ValveDriverCore:
             if self.guard.latched is None:
                 self.begin_stop(f"bus_error: valve RPDO write failed: {exc}")
             return False
-        self.guard.written((p1, p2))
+        self.guard.written((p1, p2), time.monotonic())
         self.io.publish_written(p1, p2, stamp)
         return True
 
@@ -194,6 +204,7 @@ class ValveDriverCore:
         """Hold/ramp step: write the guard's pair; ends when the safe state is reached."""
         if self.bus is None:
             return
+        self._catch_up()
         pair = self.guard.tick(time.monotonic())
         if pair is not None:
             self.write(*pair)
@@ -244,11 +255,7 @@ class ValveDriverCore:
         if self.bus is None:
             return
         self._poll_t = (time.monotonic(), ros_ns)
-        try:
-            drain(self.bus, self.decoder, self.on_frame)
-        except (can.CanError, OSError) as exc:
-            self.bus_errors += 1
-            self.io.report("bus_error", f"CAN bus error: {exc}", "ERROR")
+        self._drain()
         if self.guard.state in (IDLE, SAFE) and not self.stop_running:
             pair = self.guard.tick(time.monotonic())
             if pair is not None:
@@ -262,8 +269,52 @@ class ValveDriverCore:
         if fault:
             self.io.report("heartbeat", fault, "ERROR" if self.module.lost else "WARN")
 
+    def _drain(self) -> None:
+        """Handle every received frame (:meth:`on_frame`); not re-entrant."""
+        if self._draining or self.bus is None:
+            return
+        self._draining = True
+        try:
+            drain(self.bus, self.decoder, self.on_frame)
+        except (can.CanError, OSError) as exc:
+            self.bus_errors += 1
+            self.io.report("bus_error", f"CAN bus error: {exc}", "ERROR")
+        finally:
+            self._draining = False
+
+    def _catch_up(self) -> None:
+        """Read the bus before writing after a silence longer than the module's RPDO deadline.
+
+        After a stall of this process a fallback the module made meanwhile is then known
+        (:meth:`_on_fallback`) before the next pair goes out.
+        """
+        if time.monotonic() - self.guard.t_applied > self.cfg.valve_rpdo_timeout_s:
+            self._drain()
+
+    def _on_fallback(self, t_fallback: float, evidence: str) -> None:
+        """Re-base the guard on the module's output: it fell back at ``t_fallback`` [s]."""
+        now = time.monotonic()
+        was = self.guard.state
+        pair = self.guard.module_fell_back(t_fallback, now, self.cfg.valve_fallback_ramp_pa_s)
+        if pair is None:
+            return
+        self.module_fallbacks += 1
+        self.io.fault("module_fallback", (
+            f"valve module fell back to its safe output ({evidence}, "
+            f"{(now - t_fallback) * 1e3:.0f} ms ago at {self.cfg.valve_fallback_ramp_pa_s * 1e-3:g}"
+            f" kPa/s): {was} continues as a controlled stop from its output "
+            f"{pair[0] * 1e-3:.1f}/{pair[1] * 1e-3:.1f} kPa"), "WARN")
+        if self.guard.state in (HOLD, RAMPING):
+            self.run_stop()
+        self.io.publish_state()
+
     def on_frame(self, rec: Record, msg: can.Message) -> None:
-        """Route a received frame: heartbeat, valve status (published while active), EMCY."""
+        """Route a received frame: heartbeat, valve status (published while active), EMCY.
+
+        EMCY 0x8250 (RPDO timeout) of the valve module, or its status bit ``RPDO_TIMEOUT`` in
+        a status sampled after the last write (module with EMCY off), is the module's fallback:
+        :meth:`_on_fallback`.
+        """
         if self.module is not None and self.module.handle(rec, msg):
             return
         if self.valve.handle(rec, msg):
@@ -271,8 +322,18 @@ class ValveDriverCore:
                 mono, ros_ns = self._poll_t
                 ns = ros_ns - int((mono - self.valve.last_status_time) * 1e9)
                 self.io.publish_pressures(ns, rec.p1_pa, rec.p2_pa)  # type: ignore[union-attr]
+            deadline = self.guard.t_applied + self.cfg.valve_rpdo_timeout_s
+            if rec.status & VALVE_STATUS_RPDO_TIMEOUT \
+                    and self.valve.last_status_time > deadline:  # type: ignore[union-attr]
+                self._on_fallback(deadline, "status RPDO_TIMEOUT")
         elif type(rec) is Emcy and rec.node_id == self.cfg.valve_node_id and rec.error_code:
             self.io.report("emcy", f"valve module EMCY {rec.error_code:#06x}", "WARN")
+            t_emcy = self.valve.timebase.to_monotonic(msg.timestamp)
+            # the module times out no earlier than its deadline after our last write; an EMCY
+            # sent sooner ended a fallback that this write has already superseded
+            if rec.error_code == EMCY_RPDO_TIMEOUT and \
+                    t_emcy > self.guard.t_applied + 0.5 * self.cfg.valve_rpdo_timeout_s:
+                self._on_fallback(t_emcy, "EMCY 0x8250")
 
     def shutdown(self) -> None:
         """Blocking controlled stop to the safe state, then close the bus (CAN calls only)."""

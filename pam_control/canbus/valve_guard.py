@@ -15,6 +15,8 @@ stamps [ns] on the ROS clock. States (``msg_docs/valve_driver.md``)::
     any --refusal / stop / bus error (latched) or deactivate--> ramping --> safe
     ramping, safe (not latched) --command--> resuming (applied ΔP slews to the commands at
                                 resume_rate) --gap within resume_tolerance--> tracking
+    tracking, resuming, hold, ramping --the module fell back (a stall of the driver beyond
+                                the module's RPDO deadline)--> ramping from the module's output
 
 Eq. 1 (:func:`pam_control.core.joint.muscle_pressures`): :math:`P_1 = P_0 + \Delta P`,
 :math:`P_2 = P_0 - \Delta P` (gauge); a command with
@@ -92,6 +94,9 @@ class ValveGuard:
         Reason of a latched stop (refusal, ``~/stop``, bus error); cleared by :meth:`activate`.
     stop_reason : str or None
         Why the current hold/ramp/safe state was entered.
+    t_applied : float
+        When ``applied`` was last known to be the module's output [s, monotonic]: the last
+        write, or the last re-base on the module's fallback (:meth:`module_fell_back`).
     """
 
     def __init__(self, cfg: GuardConfig) -> None:
@@ -104,6 +109,7 @@ class ValveGuard:
         self.hold_until = math.inf
         self.last_stamp_ns = 0
         self._t_write = -math.inf
+        self.t_applied = -math.inf
         self.dp_limit = min(cfg.p_max - cfg.p0, cfg.p0 - cfg.p_min) + RANGE_TOLERANCE_PA
 
     # --- helpers -------------------------------------------------------------------------
@@ -126,9 +132,42 @@ class ValveGuard:
         """The safe state ``(safe_pa, safe_pa)``."""
         return self.cfg.safe_pa, self.cfg.safe_pa
 
-    def written(self, pair: tuple[float, float]) -> None:
-        """Record that ``pair`` reached the bus."""
+    def written(self, pair: tuple[float, float], now: float | None = None) -> None:
+        """Record that ``pair`` reached the bus at ``now`` [s, monotonic; None = now]."""
         self.applied = pair
+        self.t_applied = time.monotonic() if now is None else now
+
+    def module_fell_back(self, t_fallback: float, now: float,
+                         rate: float) -> tuple[float, float] | None:
+        r"""Re-base on the valve module's output: its RPDO deadline expired at ``t_fallback`` [s].
+
+        A stall of the driver longer than the module's deadline lets the module's own fallback
+        ramp (linear at ``rate`` [Pa/s per channel], 0 = a step, towards the safe pair) move the
+        outputs away from ``applied``. Continuing the hold or the stop ramp from ``applied``
+        would step both pressures back by up to ``rate`` times the stall: a kick of the joint.
+        The module's outputs now are the ramp's (:class:`PressureRamp`, as the module runs it)
+
+        .. math:: P_i(t) = P_i + (P_{s} - P_i)\,\min\!\big(1, R\,(t - t_f) / \max_j
+                  |P_{s} - P_j|\big)
+
+        ``applied`` becomes that pair; tracking, resuming, a hold or a ramp continue as a
+        controlled stop from it (not latched: commands come back through ``resuming``, from the
+        module's output). A report from before ``t_applied`` (a write ended that fallback) is
+        stale: None is returned and nothing changes; else the re-based pair.
+        """
+        if not t_fallback > self.t_applied or not math.isfinite(self.applied[0]):
+            return None
+        safe = self.safe_pair
+        if rate > 0.0 and self.applied != safe:
+            pair = PressureRamp(self.applied, safe, t_fallback, rate).at(now)
+        else:
+            pair = safe
+        self.applied, self.t_applied = pair, now
+        if self.state in (TRACKING, RESUMING, HOLD, RAMPING):
+            before = f"{self.stop_reason}; " if self.state in (HOLD, RAMPING) else ""
+            self._start_ramp(now, f"{before}the valve module fell back after its RPDO deadline:"
+                             " stop continued from its output")
+        return pair
 
     def _start_ramp(self, now: float, reason: str, max_duration: float = math.inf) -> None:
         start = self.applied if math.isfinite(self.applied[0]) else self.safe_pair
@@ -312,7 +351,7 @@ def run_shutdown(guard: ValveGuard, write: Callable[[float, float], Any],
         if clock() > deadline:
             pair = guard.safe_pair
         write(*pair)
-        guard.written(pair)
+        guard.written(pair, clock())
         if guard.state != RAMPING or pair == guard.safe_pair:
             return
         sleep(period)

@@ -76,6 +76,10 @@ def can_param_specs() -> tuple[ParamSpec, ...]:
                   "NMT stop, RPDO timeout)", range=(-3e6, 3e6), units="Pa", **ro),
         ParamSpec("can.valve_rpdo_timeout_s", d.valve_rpdo_timeout_s,
                   "valve module's RPDO deadline", range=(1e-3, 65.535), units="s", **ro),
+        ParamSpec("can.valve_fallback_ramp_pa_s", d.valve_fallback_ramp_pa_s,
+                  "rate of the valve module's own ramp to can.valve_safe_pa after its RPDO "
+                  "deadline (written to 0x2001 on configure; a module without 0x2001: what it "
+                  "does, 0 = a step)", range=(0.0, 1e8), units="Pa/s", **ro),
     )
 
 

@@ -84,8 +84,9 @@ PARAMS: tuple[ParamSpec, ...] = (
               "-1 = the preset's", range=(-1.0, 100.0), units="kg"),
     ParamSpec("true_state_period", 0.005, "period of ~/true_state (steady clock); 0 = off",
               range=(0.0, 10.0), units="s", read_only=True),
-    ParamSpec("valve_fallback_ramp", FALLBACK_RAMP_PA_S, "emulated valve module: rate of its "
-              "linear ramp to can.valve_safe_pa on RPDO timeout / NMT stop (0 = step)",
+    ParamSpec("valve_fallback_ramp", FALLBACK_RAMP_PA_S, "emulated valve module: power-on rate "
+              "of its linear ramp to can.valve_safe_pa on RPDO timeout / NMT stop (0 = step; "
+              "object 0x2001, which the valve driver sets to can.valve_fallback_ramp_pa_s)",
               range=(0.0, 1e8), units="Pa/s", read_only=True),
     *can_param_specs(),
 )

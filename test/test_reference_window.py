@@ -144,11 +144,27 @@ def test_start_blend_continuous() -> None:
     base = make_trajectory("sine", amplitude=20.0, frequency=0.5)
     blend = StartBlend(base, hold=12.0, duration=1.0)
     assert blend(0.0) == pytest.approx(12.0)
-    assert float(blend.velocity(0.0)) == pytest.approx(float(base.velocity(0.0)))
+    assert float(blend.velocity(0.0)) == 0.0  # starts at rest, not at the sine's 31 deg/s
+    assert blend(-0.5) == pytest.approx(12.0) and float(blend.velocity(-0.5)) == 0.0
     for t in (1.0, 1.5, 3.0):
         assert blend(t) == pytest.approx(base(t))
+        assert float(blend.velocity(t)) == pytest.approx(float(base.velocity(t)))
     t = np.linspace(0.0, 2.0, 2001)
     assert np.max(np.abs(np.diff(blend.position(t)))) < 0.1  # no jump
+    v = blend.velocity(t)
+    assert np.max(np.abs(np.diff(v))) < 0.5  # nor in velocity (|accel| < 500 deg/s^2)
+    num = np.gradient(blend.position(t), t)
+    assert v[1:-1] == pytest.approx(num[1:-1], abs=0.05)  # the velocity is the derivative
+    # closed form in the blend: y(0.5) = 12 + beta(0.5) (20 sin(pi/2) - 12) = 12 + 0.5 * 8
+    assert blend(0.5) == pytest.approx(16.0)
+
+
+def test_start_blend_of_a_late_first_sample_asks_for_little() -> None:
+    """The first sample 0.22 s after a start (a stalled loop): 3 deg, not the sine's 22.3."""
+    base = make_trajectory("sine", amplitude=25.0, frequency=0.8)
+    blend = StartBlend(base, hold=0.0, duration=1.0)
+    assert base(0.22) == pytest.approx(22.35, abs=0.01)
+    assert blend(0.22) == pytest.approx(0.124 * 22.35, abs=0.01)  # beta(0.22) = 0.124
     assert StartBlend(base, hold=12.0, duration=0.0)(0.0) == pytest.approx(0.0)
 
 

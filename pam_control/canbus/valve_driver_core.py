@@ -312,8 +312,8 @@ class ValveDriverCore:
         """Route a received frame: heartbeat, valve status (published while active), EMCY.
 
         EMCY 0x8250 (RPDO timeout) of the valve module, or its status bit ``RPDO_TIMEOUT`` in
-        a status sampled after the last write (module with EMCY off), is the module's fallback:
-        :meth:`_on_fallback`.
+        a status sampled more than the deadline after the last write (a module with EMCY off),
+        is the module's fallback: :meth:`_on_fallback`.
         """
         if self.module is not None and self.module.handle(rec, msg):
             return

@@ -412,16 +412,19 @@ class HermiteTrajectory:
 
 
 class StartBlend:
-    r"""A trajectory that starts from a held position and blends into ``base`` smoothly.
+    r"""A trajectory that starts at rest at a held position and blends into ``base`` smoothly.
 
     .. math::
-        y(t) = y_b(t) + \Delta\,\big(1 - \beta(t/\tau)\big),\qquad
-        \beta(x) = 3x^2 - 2x^3 \text{ on } [0, 1],\; \beta = 1 \text{ after},\;
-        \Delta = y_{hold} - y_b(0),
+        y(t) = y_h + \beta(t/\tau)\,\big(y_b(t) - y_h\big),\qquad
+        \beta(x) = 3x^2 - 2x^3 \text{ on } [0, 1],\; \beta = 0 \text{ before},
+        \; \beta = 1 \text{ after},
 
-    so :math:`y(0) = y_{hold}`, :math:`y(t) = y_b(t)` for :math:`t \ge \tau`, and position and
-    velocity stay continuous (no reference step into the controller when a stopped generator
-    restarts).
+    so :math:`y(0) = y_h` and :math:`\dot y(0) = 0` (the joint is at rest when a generator
+    starts or restarts), :math:`y(t) = y_b(t)` for :math:`t \ge \tau`, and position and
+    velocity are continuous throughout. Blending the base's velocity in too (not only its
+    offset) matters when the first sample the controller sees comes late: with a sine of 25°
+    at 0.8 Hz, 0.22 s after the start the offset-only blend asked for 22.3° from a joint at
+    rest (a reference step the law answers with a kick), this one for 2.8°.
 
     Parameters
     ----------
@@ -436,25 +439,27 @@ class StartBlend:
     def __init__(self, base: Any, hold: float, duration: float) -> None:
         self.base = base
         self.duration = float(duration)
-        self.delta = float(hold) - float(base.position(0.0)) if duration > 0.0 else 0.0
+        self.hold = float(hold)
         self.kind = getattr(base, "kind", "")
         self.frequency = getattr(base, "frequency", None)
 
     def position(self, t: Any) -> Any:
         """Blended position [unit] at ``t`` [s]."""
         base = self.base.position(t)
-        if self.delta == 0.0:
+        if self.duration <= 0.0:
             return base
         x = np.clip(np.asarray(t, dtype=float) / self.duration, 0.0, 1.0)
-        return base + self.delta * (1.0 - (3.0 * x * x - 2.0 * x * x * x))
+        return self.hold + (3.0 * x * x - 2.0 * x * x * x) * (base - self.hold)
 
     def velocity(self, t: Any) -> Any:
         """Blended velocity [unit/s] at ``t`` [s]."""
-        base = self.base.velocity(t)
-        if self.delta == 0.0:
-            return base
+        base_v = self.base.velocity(t)
+        if self.duration <= 0.0:
+            return base_v
         x = np.clip(np.asarray(t, dtype=float) / self.duration, 0.0, 1.0)
-        return base - self.delta * (6.0 * x - 6.0 * x * x) / self.duration
+        beta = 3.0 * x * x - 2.0 * x * x * x
+        dbeta = (6.0 * x - 6.0 * x * x) / self.duration
+        return dbeta * (self.base.position(t) - self.hold) + beta * base_v
 
     def __call__(self, t: float) -> float:
         """Blended position [unit] at scalar ``t`` [s]."""

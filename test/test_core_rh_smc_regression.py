@@ -5,6 +5,9 @@ were split into helper methods (issue 11); the split must not change a single op
 the sums agree to rounding (1e-12 relative; bit-identical on the machine that recorded them).
 The sequence exercises the filter, the adaptation (both weightings), dead time and lag, both
 disturbance models, saturation and the freeze, a hand-over (bumpless bias) and a resync.
+The filtered configurations were re-recorded once, on purpose, when ``resync`` began to shift
+the observer's whole output history instead of its newest output only (the stall fix: a
+shift of the newest output alone read as a jump of the joint's speed).
 """
 
 from __future__ import annotations
@@ -27,13 +30,13 @@ CONFIGS = {
 }
 # name: (sum u, sum |u|, sum s, sum of sum(D), sum bias [after each step], saturated steps)
 RECORD = {
-    "rh_afsmc": (63885.689912092836, 63886.98654950718, -465.66648550547995,
-                 -7.448533593931005, -1445.6366004740294, 130),
-    "rh_smc": (56910.5488565895, 56912.409215808315, -405.00910709918315, 0.0,
-               -918.8163854779333, 41),
-    "rh_afsmc_delay_lag_equation": (5926.9858507452045, 34082.71399277624,
-                                    -194.81020271570557, 77.20067319838314,
-                                    -78.54430877374095, 42),
+    "rh_afsmc": (63885.12773518476, 63886.424372599104, -465.65673521868064,
+                 -7.46248628281538, -1445.63660047403, 130),
+    "rh_smc": (56909.86358343402, 56911.72394265284, -404.9975569803424, 0.0,
+               -918.8163854779331, 41),
+    "rh_afsmc_delay_lag_equation": (5925.533954467718, 34086.119619069,
+                                    -194.79075899029297, 77.19682710933337,
+                                    -78.54430877374101, 42),
     "rh_smc_nofilter_delay": (7082.582450472039, 75713.38066368125, -179.4642903085246, 0.0,
                               -578.7481788366173, 242),
 }

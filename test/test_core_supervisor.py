@@ -99,11 +99,15 @@ def test_reentry_after_a_stall_is_bumpless_and_blends_the_reference() -> None:
     u_before = ticks[-1][1]
     # 100 ms stall: the valves held u_before; the joint kept its equilibrium there
     tick = loop.step(420 * T, plant.y[0])
-    assert loop.counters["restarts"] == 1 and tick.kind == COMMAND
+    assert loop.counters["restarts"] == 1 and tick.kind == HOLD  # the first sample: speed?
+    assert tick.u == u_before  # the applied command, held
+    plant.apply(tick.u)
+    tick = loop.step(421 * T, plant.y[0])
+    assert tick.kind == COMMAND
     assert abs(tick.u - u_before) < 5.0  # hand-over from the applied command: no jump
     assert abs(tick.y_ref - plant.y[0]) < 1e-6  # the reference starts at the joint...
     plant.apply(tick.u)
-    after = run(loop, plant, 421, 700)
+    after = run(loop, plant, 422, 700)
     du = [abs(b[1] - a[1]) for a, b in zip(after, after[1:], strict=False)]
     assert max(du) < 10.0  # ... and blends into y* without a kick
     assert not loop.stopped

@@ -362,17 +362,16 @@ def test_signal_to_bringup_puts_the_valves_safe_and_exits(processes: Any, sig: i
     assert "the valves were set to their safe state" in out
 
 
-def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) -> None:
-    """A 100 ms SIGSTOP of the controller ends in resumed tracking, not in a stop.
+def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, float, float] = (
+        0.0, 0.0, 0.0)) -> tuple[Graph, float, float]:
+    """Run the processes layout, SIGSTOP the controller for ``stall_s``, then starve it.
 
-    The valves hold, the loop re-enters from the applied command, tracking resumes; no
-    protective stop, no fast swing of the joint. The rig-matched law: the paper's SMC also
-    resumes without a stop now, but rings after the stall (225 deg/s measured once), the
-    behaviour that law has by design (control_law.md).
+    ``starved = (duration, period, pause)``: for ``duration`` [s] after the stall the
+    controller is stopped for ``pause`` [s] every ``period`` [s] (a loaded machine: samples
+    missed in runs of two or three, below the loop's restart gap). Returns the graph, the
+    time of the stall and the peak joint speed [deg/s] after it (the fake rig's true angle).
     """
-    mode = "rh_afsmc"
-    stall_s = 0.1
-    graph = graph_env(layout="processes", mode=mode, trajectory="sine", frequency=0.5,
+    graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine", frequency=0.5,
                       amplitude_deg=20.0, namespace="/pam_stall")
     graph.start()
     graph.spin_for(3.0)
@@ -383,19 +382,65 @@ def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) ->
         graph.spin_for(stall_s)
     finally:
         child.send_signal(signal.SIGCONT)
+    duration, period, pause = starved
+    t_end = time.time() + duration
+    while time.time() < t_end:
+        graph.spin_for(period - pause)
+        child.send_signal(signal.SIGSTOP)
+        try:
+            graph.spin_for(pause)
+        finally:
+            child.send_signal(signal.SIGCONT)
     graph.spin_for(3.0)
-    rows = np.asarray(graph.recorder.rows, dtype=float)
-    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
     truth = np.asarray(graph.recorder.true_theta, dtype=float)
     after = truth[truth[:, 0] > t_stop]
     speed = np.abs(np.diff(after[:, 1]) / np.diff(after[:, 0])) * DEG_PER_RAD
+    return graph, t_stop, float(speed.max())
+
+
+def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) -> None:
+    """A 100 ms SIGSTOP of the controller ends in resumed tracking, not in a stop.
+
+    The valves hold, the loop re-enters from the applied command, tracking resumes; no
+    protective stop, no fast swing of the joint. The rig-matched law: the paper's SMC also
+    resumes without a stop now, but rings after the stall (225 deg/s measured once), the
+    behaviour that law has by design (control_law.md).
+    """
+    stall_s = 0.1
+    graph, t_stop, speed = _stall_controller(graph_env, stall_s)
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
     # the 20 deg, 0.5 Hz sine itself moves at up to 63 deg/s
-    assert speed.max() < 150.0, f"joint swung at {speed.max():.0f} deg/s after the stall"
+    assert speed < 150.0, f"joint swung at {speed:.0f} deg/s after the stall"
     late = rows[rows[:, 0] > t_stop + stall_s + 1.5]
     err = np.abs(late[:, 3]) * DEG_PER_RAD
     assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
     valve = graph.nodes["valve_driver"]
     assert valve._guard.state == "tracking"
+
+
+def test_a_longer_stall_on_a_starved_controller_does_not_swing_the_joint(
+        graph_env: Any) -> None:
+    """150 ms SIGSTOP (beyond the driver's hold: it starts its ramp), then a starved controller.
+
+    For 3 s after the stall the controller process is stopped for 15 ms every 50 ms, as on a
+    loaded machine: two or three samples missed at a time, below the restart gap, while the
+    joint moves at the sine's full speed. Each such gap used to move the rig-matched law's
+    observer by the whole gap in one sample, a jump of the joint's speed it then braked with
+    a 20-50 kPa step (222-344 deg/s measured); now it predicts through the missed samples
+    (``coast``), and a re-entry starts from the joint's measured speed. The bound is the
+    issue's for a stall beyond the specified 100 ms: no swing at 200 deg/s.
+    """
+    stall_s = 0.15
+    graph, t_stop, speed = _stall_controller(graph_env, stall_s, starved=(3.0, 0.05, 0.015))
+    print(f"peak joint speed after the stall: {speed:.0f} deg/s")
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
+    assert speed < 200.0, f"joint swung at {speed:.0f} deg/s after the stall"
+    late = rows[rows[:, 0] > t_stop + stall_s + 3.5]
+    err = np.abs(late[:, 3]) * DEG_PER_RAD
+    assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
+    assert graph.nodes["valve_driver"]._guard.state == "tracking"
 
 
 def test_a_planner_trajectory_away_from_the_joint_is_followed_smoothly(graph_env: Any) -> None:

@@ -939,6 +939,15 @@ class JointController:
             self._y_past = [float(y_prev), *self._y_past[1:]]
             self._e_prev = float(e_prev)
 
+    def coast(self, missed: int, y_ref_prev: float) -> bool:
+        """Let the active controller advance over ``missed`` samples that never arrived.
+
+        True if it did (its ``coast``, the command held); False if it has none, then the
+        caller resynchronises instead (:meth:`resync`).
+        """
+        coast = getattr(self._active, "coast", None)
+        return bool(coast is not None and coast(missed, y_ref_prev))
+
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         """Step the active controller; angles [deg], returns the applied command [kPa].
 

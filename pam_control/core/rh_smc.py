@@ -664,8 +664,8 @@ class RecedingHorizonSMC:
         Parameters
         ----------
         y_prev : float
-            :math:`y(t_k - T)` [deg]; the (filtered) newest output is shifted by the same
-            correction.
+            :math:`y(t_k - T)` [deg]; the (filtered) output history is shifted by the same
+            correction as a whole, so the joint's speed in it stays.
         e_prev : float
             :math:`y^*(t_k - T) - y(t_k - T)` [deg].
         """
@@ -673,14 +673,61 @@ class RecedingHorizonSMC:
         e_f = as_finite("e_prev", e_prev)
         if not self._started:
             return
+        delta = y_f - self._y_meas_prev
         if not self._filter:
-            self._yh = [y_f, *self._yh[1:]]
+            self._yh = [y + delta for y in self._yh]
             self._e_prev = e_f
         else:
-            delta = y_f - self._y_meas_prev
-            self._xh = [self._xh[0] + delta, *self._xh[1:]]
+            # every output of the state's history moves by delta: its speed stays (a shift of
+            # the newest output alone is a jump of delta/T in the joint's speed)
+            ap, nn = self._ap, self._nstate
+            self._xh = [self._xh[0] + delta, *(
+                xi - delta * sum(ap[i:nn]) for i, xi in enumerate(self._xh[1:], start=1))]
             self._e_prev = self._e_prev - delta
         self._y_meas_prev = y_f
+
+    def coast(self, missed: int, y_ref_prev: float) -> bool:
+        r"""Advance the observer over ``missed`` samples that never arrived (keeps D, bias).
+
+        The valves held the last command meanwhile: the Kalman filter predicts the state
+        through those samples with it (no measurement), the command history records it, and
+        the next :meth:`step` corrects the prediction with its measurement as usual. A
+        :meth:`resync` instead would move only the newest output to an angle interpolated over
+        the whole gap, which the filter reads as a jump in the joint's speed (a gap of three
+        samples at 60 deg/s turned into a 20 kPa step of the command on the rig).
+
+        Parameters
+        ----------
+        missed : int
+            Samples missed between the last step and the next one (>= 1).
+        y_ref_prev : float
+            :math:`y^*(t_k - T)` [deg], for the error of the sample before the next one.
+
+        Returns
+        -------
+        bool
+            False (nothing changed) without the filter or before the first step: resynchronise
+            instead.
+        """
+        y_r = as_finite("y_ref_prev", y_ref_prev)
+        if not (self._filter and self._started) or missed < 1:
+            return False
+        nn, ap, bp = self._nstate, self._ap, self._bp
+        pv = self._dh + (0.0 if self._output_dist else self._p_prev + self._bias_used)
+        u = self._uh[0]
+        for _ in range(int(missed)):
+            xo = self._xh
+            x = [-ap[i] * xo[0] + bp[i] * self._vh[0] + (xo[i + 1] if i + 1 < nn else 0.0)
+                 for i in range(nn)]
+            x[0] += pv
+            v = self._effective_input(u)
+            self._xh = x
+            self._vh = [v, *self._vh[:-1]]
+            self._uh = [u, *self._uh[:-1]]
+            self._bias *= self._bias_decay
+        self._y_meas_prev = self._xh[0]
+        self._e_prev = y_r - self._xh[0]
+        return True
 
     # ------------------------------------------------------------------ step
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:

@@ -8,11 +8,15 @@ beside its controller:
 * **sample-time bookkeeping** — out-of-order and non-finite samples are dropped; a stamp gap
   :math:`g > ` ``max_sample_gap`` counts :math:`\lfloor g/T - 1/2 \rfloor` missed samples; a
   sample off the :math:`T` grid by more than ``resync_tolerance`` puts the law's history back
-  on the grid (:math:`y(t_k - T)` interpolated linearly from the last two samples);
+  on the grid (:math:`y(t_k - T)` interpolated linearly from the last two samples); after
+  missed samples a law with ``coast`` (the rig-matched law's observer) predicts through them
+  with the held command instead;
 * **re-entry** — after a gap above ``restart_gap`` (a stall of the controller or the sensor)
-  the law takes the loop over again from the measured angle and the command the valves
-  applied (``handover``: bumpless), and the reference is blended from the measured angle into
-  the commanded one over ``reentry_blend`` (smoothstep), so a stall ends in resumed tracking;
+  the law takes the loop over again from the measured angle, the joint's speed and the
+  command the valves applied (``handover``: bumpless; the first sample after the gap holds
+  the applied command, the next gives the speed), and the reference is blended from the
+  joint's angle and speed into the commanded one over ``reentry_blend`` (a cubic), so a stall
+  ends in resumed tracking without braking a swinging joint to rest first;
 * **plausibility** — a sample off the extrapolation of the last two by more than the largest
   possible acceleration allows (``max_joint_accel``), or implying a speed above
   ``max_joint_speed``, is a spike: it is not used (the last command is held for it);
@@ -64,7 +68,8 @@ __all__ = [
 COMMAND = 0
 """Tick kind: a command of the control law."""
 HOLD = 1
-"""Tick kind: the sample was not usable (spike); the last command is repeated."""
+"""Tick kind: the sample was not usable (spike), or it is the first of a re-entry after a gap;
+the last (applied) command is repeated."""
 STOP = 2
 """Tick kind: the protective stop is latched; the command is the stop ramp."""
 SKIP = 3
@@ -73,6 +78,7 @@ SKIP = 3
 SPIKE_WINDOW_NS = 100_000_000
 """``implausible_limit`` spikes within this window [ns] are a sensor fault."""
 _ON_GRID, _OFF_GRID, _REENTER = 0, 1, 2  # sample timing seen by ControlLoop._admit
+_REENTRY_HISTORY = 4  # samples of the constant-speed history handed over at a re-entry
 
 COUNTERS: tuple[str, ...] = (
     "samples", "commands", "missed_samples", "restarts", "resyncs", "out_of_order",
@@ -144,7 +150,7 @@ class SupervisorConfig:
     reentry_blend : float
         Shortest reference blend after a re-entry or a reset [s] (0: none).
     reentry_speed : float
-        Peak speed of that blend [rad/s]: a larger distance blends for longer.
+        Peak speed of that blend's angle term [rad/s]: a larger distance blends for longer.
     """
 
     sample_period: float = 0.005
@@ -285,7 +291,9 @@ class ControlLoop:
         self._stopped = False
         self.stop_reason = ""
         self.stop_angle = math.nan
-        self._blend_from = math.nan
+        self._blend_d0 = 0.0
+        self._blend_dv = 0.0
+        self._keep_anchor = False
         self._blend_t0 = 0
         self._blend_len = 1
         self._reenter = True
@@ -370,9 +378,9 @@ class ControlLoop:
         y_now, y_next, status = self.reference.lookup(t_ns, t_ns + self._period_ns)
         if status != COVERED and self._reference_fault(status, t_ns, y):
             return tick
-        if timing == _REENTER:
-            self._reentry(t_ns, y, y_now)
-        elif timing == _OFF_GRID and self._hist[1] is not None:
+        if timing == _REENTER and not self._reentry(t_ns, y, y_now, y_next):
+            return self._reentry_hold(tick, t_ns, y)
+        if timing == _OFF_GRID and self._hist[1] is not None:
             self._resync(t_ns, y)
         if self._blend_ns and self._blend_t0:
             y_now, y_next = self._blend(t_ns, y_now, y_next)
@@ -542,44 +550,109 @@ class ControlLoop:
                 self._stuck_u_lo = self._stuck_u_hi = u
         return False
 
-    def _reentry(self, t_ns: int, y: float, y_ref: float) -> None:
-        """Hand the loop to the controller from the measured angle and the applied command.
+    def _reentry(self, t_ns: int, y: float, y_ref: float, y_ref_next: float) -> bool:
+        """Hand the loop to the controller from the measured motion and the applied command.
 
-        The first entry starts the controller afresh; later ones (after a stall, a valve hold
-        or a reset) hand over bumplessly and blend the reference from the measured angle.
+        The first entry starts the controller afresh. Later ones (after a stall, a valve hold
+        or a reset) need the joint's speed as well as its angle: the joint may be swinging
+        (a valve hold stops the pressures, not the joint). With the previous sample within
+        ``max_sample_gap`` the speed is their difference; otherwise (a gap) False is returned
+        and the caller holds the applied command for this sample, which then gives the speed
+        at the next one. The controller takes over bumplessly from a history of constant
+        speed through the measured angle, and the reference is blended from the joint's angle
+        *and speed* into the commanded one (:meth:`_blend`): a joint that moves at
+        re-entry is not first braked to rest at the angle it happened to be at.
         """
+        if not self.counters["commands"]:
+            self._reenter = False
+            self._hist = (None, None)
+            self._blend_t0 = 0
+            self.controller.reset()
+            return True
+        prev = self._hist[1]
+        if prev is None or t_ns - prev[0] > self._max_gap_ns:
+            return False
+        if 2 * (t_ns - prev[0]) < self._period_ns:  # too close for a speed: wait for the next
+            self._keep_anchor = True
+            return False
+        v = (y - prev[1]) / ((t_ns - prev[0]) * 1e-9)  # deg/s
         self._reenter = False
         self._hist = (None, None)
         self._blend_t0 = 0
-        if not self.counters["commands"]:
-            self.controller.reset()
-            return
         u0 = self._u_last if self._u_applied is None else self._u_applied
         self._u_applied = None
-        self.controller.handover([y, y], y_ref - y, [u0, u0])
-        if self._blend_ns and abs(y_ref - y) > 1e-9:
-            self._blend_from = y
+        step = v * self.config.sample_period
+        y_past = [y - step * i for i in range(1, _REENTRY_HISTORY + 1)]
+        d0 = y - y_ref
+        dv = v - (y_ref_next - y_ref) / self.config.sample_period
+        blend = self._blend_ns > 0 and (abs(d0) > 1e-9 or abs(dv) > 1e-9)
+        self.controller.handover(y_past, 0.0 if blend else y_ref - y, [u0, u0])
+        if blend:
+            self._blend_d0 = d0
+            self._blend_dv = dv
             self._blend_t0 = t_ns
-            # smoothstep peaks at 1.5x its mean speed
+            # the angle term of the blend peaks at 1.5x its mean speed
             self._blend_len = max(self._blend_ns,
-                                  round(1.5 * abs(y_ref - y) / self._reentry_speed_deg * 1e9))
+                                  round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
+        return True
+
+    def _reentry_hold(self, tick: Tick, t_ns: int, y: float) -> Tick:
+        """Answer the first sample of a re-entry after a gap: the applied command, held."""
+        u0 = self._u_last if self._u_applied is None else self._u_applied
+        self._u_last = u0
+        if not self._keep_anchor:
+            self._hist = (None, (t_ns, y))
+        self._keep_anchor = False
+        self._reenter = True  # at the next sample, from both
+        self.counters["commands"] += 1
+        tick.kind = HOLD
+        tick.u = u0
+        tick.y_ref = y
+        return tick
 
     def _blend(self, t_ns: int, y_now: float, y_next: float) -> tuple[float, float]:
-        """Smoothstep blend from the re-entry angle into the reference."""
-        def w(t: int) -> float:
-            x = min(1.0, max(0.0, (t - self._blend_t0) / self._blend_len))
-            return x * x * (3.0 - 2.0 * x)
-        w_now, w_next = w(t_ns), w(t_ns + self._period_ns)
-        if w_now >= 1.0:
+        r"""Blend from the re-entry into the reference: :math:`y^*(t) + d(t)`.
+
+        The offset :math:`d` is a cubic (Hermite) from the joint's angle and speed at the
+        re-entry, :math:`d(0) = y_0 - y^*_0`, :math:`\dot d(0) = \dot y_0 - \dot y^*_0`, to
+        :math:`d = \dot d = 0` after the blend time :math:`L`: the blended reference starts
+        with the joint's angle and speed; its speed then goes over to the reference's,
+        overshooting it by at most a third of their difference at the re-entry, plus at most
+        ``reentry_speed`` from the angle term (:math:`L \ge 1.5 |d(0)| / v`), however far the
+        reference moves meanwhile (the smoothstep from a point at rest it replaces added up to
+        0.7 times the reference's own speed: 105 deg/s on a 63 deg/s sine).
+        """
+        length = self._blend_len
+
+        def offset(t: int) -> float:
+            x = min(1.0, max(0.0, (t - self._blend_t0) / length))
+            h00 = (2.0 * x - 3.0) * x * x + 1.0
+            h10 = ((x - 2.0) * x + 1.0) * x
+            return self._blend_d0 * h00 + self._blend_dv * length * 1e-9 * h10
+
+        if t_ns - self._blend_t0 >= length:
             self._blend_t0 = 0
             return y_now, y_next
-        y0 = self._blend_from
-        return y0 + w_now * (y_now - y0), y0 + w_next * (y_next - y0)
+        return y_now + offset(t_ns), y_next + offset(t_ns + self._period_ns)
 
     def _resync(self, t_ns: int, y: float) -> None:
-        """Give the controller y(t_k - T) and e(t_k - T) on the nominal grid (linear interp.)."""
+        """Give the controller y(t_k - T) and e(t_k - T) on the nominal grid (linear interp.).
+
+        After missed samples a controller with ``coast`` (the rig-matched law's observer)
+        predicts through them with the held command instead: an angle interpolated over the
+        whole gap, put in as the newest output, would read as a jump in the joint's speed.
+        """
         t_grid = t_ns - self._period_ns
         older, (t2, y2) = self._hist  # type: ignore[misc]
+        missed = round((t_ns - t2) / self._period_ns) - 1
+        coast = getattr(self.controller, "coast", None)
+        if missed >= 1 and coast is not None:
+            r_grid = self.reference.lookup(t_grid, t_ns)[0]
+            if self._blend_t0:
+                r_grid = self._blend(t_grid, r_grid, r_grid)[0]
+            if coast(missed, r_grid):
+                self.counters["resyncs"] += 1
+                return
         if t_grid >= t2:
             y_grid = y2 + (y - y2) * (t_grid - t2) / (t_ns - t2)
         elif older is not None and t_grid >= older[0]:
@@ -657,8 +730,8 @@ SUPERVISOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("stuck_command_change", 15000.0, "See stuck_time", units="Pa",
               range=(100.0, 400000.0), read_only=True),
     ParamSpec("reentry_blend", 0.5, "After a stall, a valve hold or ~/reset the loop "
-              "re-enters from the measured angle and blends into the reference over this "
-              "time (smoothstep)", units="s", range=(0.0, 10.0)),
+              "re-enters from the measured angle and speed and blends into the reference "
+              "over this time (a cubic)", units="s", range=(0.0, 10.0)),
     ParamSpec("resync_tolerance", 0.0005, "A sample whose interval to the previous one "
               "differs from sample_period by more than this puts the law's history back on "
               "the grid (y(t_k - T) interpolated)", units="s", range=(0.0, 0.1)),

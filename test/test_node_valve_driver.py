@@ -174,17 +174,28 @@ class Rig:
             spin_for(self.executor, period, period=0.001)
         return last
 
+    def track(self, dp: float, duration: float, timeout: float = 2.0) -> None:
+        """Stream ``dp`` for ``duration``, then on until the driver tracks it.
+
+        A machine stall beyond the module's 100 ms RPDO deadline makes the module fall back
+        and the driver continue that as a stop: the next commands resume tracking.
+        """
+        self.stream(dp, duration)
+        end = time.monotonic() + timeout
+        while self.driver._guard.state != "tracking" and time.monotonic() < end:
+            self.stream(dp, 0.05)
+        assert self.driver._guard.state == "tracking"
+
     def start_at(self, dp: float = 50e3) -> None:
         """Track ``dp`` with the rig at rest at its equilibrium (θ ≈ 0.595 deg/kPa · dP)."""
-        self.stream(dp, 0.1)
-        assert self.driver._guard.state == "tracking"
+        self.track(dp, 0.1)
         with self.plant.lock:
             model = self.plant.model
             self.plant._advance(time.monotonic())
             model.reset(math.radians(DC_GAIN_DEG_PER_KPA * dp * 1e-3))
             model.set_valve_setpoints(P0 + dp, P0 - dp)
         self.probe = SpeedProbe(self.plant)
-        self.stream(dp, 0.2)
+        self.track(dp, 0.2)
 
     def settle(self, predicate: Any, timeout: float = 2.0) -> bool:
         return spin_until(self.executor, predicate, timeout)
@@ -453,11 +464,12 @@ def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
     assert rig.wait_state("ramping", 1.0)
     spin_for(rig.executor, 0.3)
     rig.frames()
+    n0, fallbacks = rig.module.timeouts, rig.driver.module_fallbacks  # set-up stalls count too
     t_stall = time.monotonic()
     time.sleep(0.4)  # nothing spins the driver: its process is stalled
     dp_module = _module_dp(rig)
     last_written = rig.driver._guard.applied_dp
-    assert rig.module.timeouts == 1 and dp_module < last_written - 2e3  # the module went on
+    assert rig.module.timeouts == n0 + 1 and dp_module < last_written - 2e3  # the module went on
     assert rig.wait_state("safe", 5.0)
     frames = rig.frames()
     dps = [0.5 * (p1 - p2) for _, p1, p2 in frames]
@@ -470,7 +482,7 @@ def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
          f"resumed at {dps[0] * 1e-3:.1f} kPa (its own pair {last_written * 1e-3:.1f}); peak "
          f"joint speed {peak:.1f} deg/s")
     assert peak < RT_SPEED_BOUND
-    assert rig.driver.module_fallbacks == 1
+    assert rig.driver.module_fallbacks == fallbacks + 1
     assert rig.settle(lambda: rig.diag_says("module_fallback") or rig.diag_says("fell back"),
                       2.0)
     assert "valve module fell back to its safe output (EMCY 0x8250" in capfd.readouterr().err
@@ -487,10 +499,11 @@ def test_fault_driver_stall_while_tracking_resumes_from_the_modules_fallback(
     rig = physics_rig(max_command_age=0.05)
     rig.start_at(50e3)
     rig.frames()
+    n0, fallbacks = rig.module.timeouts, rig.driver.module_fallbacks  # set-up stalls count too
     t_stall = time.monotonic()
     time.sleep(0.4)  # the whole process (driver and controller) is stalled
     dp_module = _module_dp(rig)
-    assert rig.module.timeouts == 1 and dp_module < 50e3 - 5e3
+    assert rig.module.timeouts == n0 + 1 and dp_module < 50e3 - 5e3
     rig.stream(50e3, 0.2)
     assert "resuming" in [s.split(":")[0] for s in rig.states]
     end = time.monotonic() + 3.0
@@ -504,7 +517,7 @@ def test_fault_driver_stall_while_tracking_resumes_from_the_modules_fallback(
     show(capfd, f"driver stall of 0.4 s while tracking: module at {dp_module * 1e-3:.1f} kPa, "
          f"first write {dps[0] * 1e-3:.1f} kPa; peak joint speed {peak:.1f} deg/s")
     assert peak < RT_SPEED_BOUND
-    assert rig.driver.module_fallbacks == 1
+    assert rig.driver.module_fallbacks == fallbacks + 1
 
 
 def test_fault_deactivate_ramps_and_reactivation_recovers(physics_rig: Any, capfd: Any) -> None:

@@ -299,11 +299,12 @@ class ValveDriverCore:
         if pair is None:
             return
         self.module_fallbacks += 1
+        what = (f"{was} continues as a controlled stop from" if self.guard.state == RAMPING
+                else f"{was}: the applied pair is now")
         self.io.fault("module_fallback", (
             f"valve module fell back to its safe output ({evidence}, "
             f"{(now - t_fallback) * 1e3:.0f} ms ago at {self.cfg.valve_fallback_ramp_pa_s * 1e-3:g}"
-            f" kPa/s): {was} continues as a controlled stop from its output "
-            f"{pair[0] * 1e-3:.1f}/{pair[1] * 1e-3:.1f} kPa"), "WARN")
+            f" kPa/s): {what} its output {pair[0] * 1e-3:.1f}/{pair[1] * 1e-3:.1f} kPa"), "WARN")
         if self.guard.state in (HOLD, RAMPING):
             self.run_stop()
         self.io.publish_state()

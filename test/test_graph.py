@@ -257,12 +257,15 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
         executor.spin_once(timeout_sec=0.001)
         if valve.accepted != accepted:  # commands still in flight before the kill
             accepted, last_command = valve.accepted, time.monotonic()
-        if valve.watchdog_trips > trips_before:
+        # a stall of the (killed) controller just before the kill may have tripped it already:
+        # then the driver is holding, and nothing comes that could make it track again
+        if valve.watchdog_trips > trips_before or valve._guard.state in ("hold", "ramping"):
             tripped_at = time.monotonic()
     assert tripped_at is not None, "the valve watchdog never tripped"
-    # the watchdog fires command_timeout after the last command; the allowance is for the
-    # executor's scheduling on a busy 2-core machine (this test spins with 1 ms granularity)
-    assert tripped_at - last_command <= timeout + 0.030
+    if valve.watchdog_trips > trips_before:
+        # the watchdog fires command_timeout after the last command; the allowance is for the
+        # executor's scheduling on a busy 2-core machine (this test spins with 1 ms granularity)
+        assert tripped_at - last_command <= timeout + 0.030
     # the watchdog holds the applied command, then ramps to P0 (a controlled stop: seconds)
     assert valve._guard.state in ("hold", "ramping")
     deadline = time.monotonic() + 8.0

@@ -413,8 +413,10 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
     peak = rig.probe.peak(since=last)
     show(capfd, f"watchdog stop from 29.8 deg: peak joint speed {peak:.1f} deg/s")
     assert peak < RT_SPEED_BOUND
-    assert rig.settle(lambda: [s.split(":")[0] for s in rig.states[-3:]]
-                      == ["hold", "ramping", "safe"], 2.0), rig.states
+    # (a stall of this process beyond the module's deadline re-labels the ramp once: it then
+    # continues from the module's fallback output, 'ramping' twice in a row)
+    assert rig.settle(lambda: _state_names(rig)[-3:] == ["hold", "ramping", "safe"],
+                      2.0), rig.states
     assert rig.settle(lambda: rig.diag_says("watchdog", "holding"), 2.0)
     assert "watchdog: no valid pressure_command" in capfd.readouterr().err
     # recovery: the controller comes back at 10 kPa: the applied dP slews there (resuming)
@@ -443,6 +445,12 @@ def test_fault_controller_stall_within_the_hold_resumes_bumplessly(physics_rig: 
     assert {(p1, p2) for _, p1, p2 in rig.frames()} == {(250e3, 150e3)}  # no ramp, no P0
     assert "hold" in [s.split(":")[0] for s in rig.states]
     assert rig.probe.peak(since=0.0) < 5.0  # the joint never moved
+
+
+def _state_names(rig: Any) -> list[str]:
+    """Return the ``valve/state`` names seen (reasons dropped, a repeated name once)."""
+    names = [s.split(":")[0] for s in rig.states]
+    return [n for i, n in enumerate(names) if i == 0 or n != names[i - 1]]
 
 
 def _module_dp(rig: Any) -> float:

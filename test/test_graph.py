@@ -401,6 +401,21 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     return graph, t_stop, float(speed.max())
 
 
+def _assert_rode_through(graph: Graph, speed: float, bound: float, since: float) -> None:
+    """No protective stop, peak joint ``speed`` [deg/s] under ``bound``, tracking after ``since``.
+
+    Tracking: over 200 samples after ``since`` [s], 95 % of them within 1 deg; the valve
+    driver tracking.
+    """
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
+    assert speed < bound, f"joint swung at {speed:.0f} deg/s after the stall"
+    late = rows[rows[:, 0] > since]
+    err = np.abs(late[:, 3]) * DEG_PER_RAD
+    assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
+    assert graph.nodes["valve_driver"]._guard.state == "tracking"
+
+
 def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) -> None:
     """A 100 ms SIGSTOP of the controller ends in resumed tracking, not in a stop.
 
@@ -411,15 +426,8 @@ def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) ->
     """
     stall_s = 0.1
     graph, t_stop, speed = _stall_controller(graph_env, stall_s)
-    rows = np.asarray(graph.recorder.rows, dtype=float)
-    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
     # the 20 deg, 0.5 Hz sine itself moves at up to 63 deg/s
-    assert speed < 150.0, f"joint swung at {speed:.0f} deg/s after the stall"
-    late = rows[rows[:, 0] > t_stop + stall_s + 1.5]
-    err = np.abs(late[:, 3]) * DEG_PER_RAD
-    assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
-    valve = graph.nodes["valve_driver"]
-    assert valve._guard.state == "tracking"
+    _assert_rode_through(graph, speed, 150.0, since=t_stop + stall_s + 1.5)
 
 
 def test_a_longer_stall_on_a_starved_controller_does_not_swing_the_joint(
@@ -437,13 +445,7 @@ def test_a_longer_stall_on_a_starved_controller_does_not_swing_the_joint(
     stall_s = 0.15
     graph, t_stop, speed = _stall_controller(graph_env, stall_s, starved=(3.0, 0.05, 0.015))
     print(f"peak joint speed after the stall: {speed:.0f} deg/s")
-    rows = np.asarray(graph.recorder.rows, dtype=float)
-    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
-    assert speed < 200.0, f"joint swung at {speed:.0f} deg/s after the stall"
-    late = rows[rows[:, 0] > t_stop + stall_s + 3.5]
-    err = np.abs(late[:, 3]) * DEG_PER_RAD
-    assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
-    assert graph.nodes["valve_driver"]._guard.state == "tracking"
+    _assert_rode_through(graph, speed, 200.0, since=t_stop + stall_s + 3.5)
 
 
 def test_a_planner_trajectory_away_from_the_joint_is_followed_smoothly(graph_env: Any) -> None:

@@ -323,10 +323,10 @@ class ValveDriverCore:
                 mono, ros_ns = self._poll_t
                 ns = ros_ns - int((mono - self.valve.last_status_time) * 1e9)
                 self.io.publish_pressures(ns, rec.p1_pa, rec.p2_pa)  # type: ignore[union-attr]
-            deadline = self.guard.t_applied + self.cfg.valve_rpdo_timeout_s
-            if rec.status & VALVE_STATUS_RPDO_TIMEOUT \
-                    and self.valve.last_status_time > deadline:  # type: ignore[union-attr]
-                self._on_fallback(deadline, "status RPDO_TIMEOUT")
+            if rec.status & VALVE_STATUS_RPDO_TIMEOUT:  # type: ignore[union-attr]
+                deadline = self.guard.t_applied + self.cfg.valve_rpdo_timeout_s
+                if self.valve.last_status_time > deadline:
+                    self._on_fallback(deadline, "status RPDO_TIMEOUT")
         elif type(rec) is Emcy and rec.node_id == self.cfg.valve_node_id and rec.error_code:
             self.io.report("emcy", f"valve module EMCY {rec.error_code:#06x}", "WARN")
             t_emcy = self.valve.timebase.to_monotonic(msg.timestamp)

@@ -220,8 +220,12 @@ def test_the_rpdo_deadline_written_over_sdo_is_when_the_module_falls_back(rig: A
     assert wait_for(lambda: valve.nmt_state == c.STATE_OPERATIONAL)
     master.send(make_message(*c.encode_valve_setpoints(RIG, 250e3, 150e3)))
     assert valve.rpdo_timeout_s == 5.0  # the power-on deadline
+    # a step fallback (0x2001 = 0): this test is about the deadline; the default 25 kPa/s ramp
+    # would take 2 s from this pair, the ramp itself is test_can_devices' subject
     configure_module(master, _valve_settings(CanConfig(
-        heartbeat_period_s=0.1, heartbeat_timeout_s=0.5, valve_rpdo_timeout_s=0.05)))
+        heartbeat_period_s=0.1, heartbeat_timeout_s=0.5, valve_rpdo_timeout_s=0.05,
+        valve_fallback_ramp_pa_s=0.0)))
+    assert valve.fallback_ramp_pa_s == 0.0
     t_last = time.monotonic()
     master.send(make_message(*c.encode_valve_setpoints(RIG, 250e3, 150e3)))
     assert wait_for(lambda: valve.timeouts >= 1, timeout=4.0)  # long before the power-on 5 s

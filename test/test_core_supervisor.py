@@ -227,6 +227,23 @@ def test_valve_hold_reported_by_the_driver_makes_the_loop_reenter_from_it() -> N
     assert abs(tick.u - 12.5) < 5.0
 
 
+def test_the_drivers_echo_of_the_last_command_is_not_a_reentry() -> None:
+    """``valve/applied`` = the last command while the state still says hold: nothing changes."""
+    loop = make_loop(reentry_blend=0.0)
+    plant = Plant()
+    run(loop, plant, 0, 100)
+    handovers: list[float] = []
+    handover = loop.controller.handover
+    loop.controller.handover = lambda *a: (handovers.append(a[2][0]), handover(*a))
+    loop.valve_feedback(loop.last_command + 1e-9, tracking=False)  # Pa -> kPa round trip
+    run(loop, plant, 100, 102)
+    assert handovers == []
+    loop.valve_feedback(loop.last_command + 0.5, tracking=False)  # something else: re-enter
+    applied = loop.last_command
+    run(loop, plant, 102, 103)
+    assert handovers == [applied]
+
+
 def test_saturation_rule_and_status() -> None:
     assert is_saturated(200.0, -200.0, 200.0) and is_saturated(-201.0, -200.0, 200.0)
     assert not is_saturated(199.9, -200.0, 200.0)

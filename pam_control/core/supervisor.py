@@ -77,6 +77,8 @@ SKIP = 3
 
 SPIKE_WINDOW_NS = 100_000_000
 """``implausible_limit`` spikes within this window [ns] are a sensor fault."""
+SAME_COMMAND_KPA = 1e-6
+"""An applied ΔP [kPa] this close to the last command is that command (Pa ↔ kPa round trip)."""
 _ON_GRID, _OFF_GRID, _REENTER = 0, 1, 2  # sample timing seen by ControlLoop._admit
 _REENTRY_HISTORY = 4  # samples of the constant-speed history handed over at a re-entry
 
@@ -318,15 +320,21 @@ class ControlLoop:
     def valve_feedback(self, u_applied: float, tracking: bool) -> None:
         """Take what the valve driver applied [kPa]; ``tracking`` False while it holds or ramps.
 
-        While the driver is not tracking, the loop record's newest command is replaced by the
-        applied one and the next sample re-enters bumplessly from it. Once the driver tracks
-        again the applied value is forgotten (a later re-entry starts from the last command).
+        While the driver is not tracking and applies something else than the last command
+        (beyond :data:`SAME_COMMAND_KPA`), the loop record's newest command is replaced by the
+        applied one and the next sample re-enters bumplessly from it. The driver's echo of the
+        last command itself (a hold of it, or an ``applied`` that arrives before the state says
+        ``tracking``) changes nothing: a gap of the loop's own is its resync's or restart's.
+        Once the driver tracks again the applied value is forgotten (a later re-entry starts
+        from the last command).
         """
         if tracking:
             self._u_applied = None
             return
         if not math.isfinite(u_applied):
             return
+        if not self._stopped and abs(u_applied - self._u_last) <= SAME_COMMAND_KPA:
+            return  # the loop record holds what the valves apply: nothing to re-enter from
         self._u_applied = u_applied
         if not self._stopped:
             self._u_last = u_applied

@@ -372,7 +372,7 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     ``starved = (duration, period, pause)``: for ``duration`` [s] after the stall the
     controller is stopped for ``pause`` [s] every ``period`` [s] (a loaded machine: samples
     missed in runs of two or three, below the loop's restart gap). Returns the graph, the
-    time of the stall and the peak joint speed [deg/s] after it (the fake rig's true angle).
+    time of the stall and the peak joint speed [deg/s] after it (the fake rig's true speed).
     """
     graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine", frequency=0.5,
                       amplitude_deg=20.0, namespace="/pam_stall")
@@ -395,10 +395,19 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
         finally:
             child.send_signal(signal.SIGCONT)
     graph.spin_for(3.0)
-    truth = np.asarray(graph.recorder.true_theta, dtype=float)
-    after = truth[truth[:, 0] > t_stop]
-    speed = np.abs(np.diff(after[:, 1]) / np.diff(after[:, 0])) * DEG_PER_RAD
-    return graph, t_stop, float(speed.max())
+    return graph, t_stop, float(_true_speed(graph, t_stop).max())
+
+
+def _true_speed(graph: Graph, since: float) -> np.ndarray:
+    """|ω| [deg/s] of the fake rig's true state stamped after ``since`` [s].
+
+    The rig's own speed, not a finite difference of its angle: a difference over two stamps
+    a fraction of a millisecond apart amplifies any timing error of the stamps.
+    """
+    truth = np.asarray(graph.recorder.true_omega, dtype=float)
+    after = truth[truth[:, 0] > since]
+    assert after.shape[0] > 10, "no true state recorded"
+    return np.abs(after[:, 1]) * DEG_PER_RAD
 
 
 def _assert_rode_through(graph: Graph, speed: float, bound: float, since: float) -> None:
@@ -490,7 +499,7 @@ def test_a_planner_trajectory_away_from_the_joint_is_followed_smoothly(graph_env
     truth = np.asarray(graph.recorder.true_theta, dtype=float)
     after = truth[truth[:, 0] > t_sent]
     assert abs(after[-1, 1] - goal) < np.deg2rad(1.0), "goal not reached within 1 deg"
-    speed = np.abs(np.diff(after[:, 1]) / np.diff(after[:, 0])) * DEG_PER_RAD
+    speed = _true_speed(graph, t_sent)
     # the reference starts at the joint and moves at the planner's pace (17 deg in 1 s from
     # rest: 35 deg/s at its peak measured); jumping to the first point is 17 deg in one tick
     from pam_control.core.state_layout import COL

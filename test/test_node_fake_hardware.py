@@ -83,6 +83,25 @@ def test_true_state_layout_and_runtime_load(graph: Any) -> None:
     executor.shutdown()
 
 
+def test_the_true_state_is_stamped_when_the_physics_is(graph: Any) -> None:
+    """A physics already ahead of the clock (its thread advanced it) is stamped at its own time.
+
+    Stamped at the clock read instead, two states a fraction of a millisecond apart by their
+    stamps but milliseconds apart in the physics read as a swing (a stall test under a CPU
+    hog measured 828 deg/s from such differences, with no protective stop and tracking
+    resumed: the likeliest cause; its peak is now taken from the true speed itself).
+    """
+    from pam_control.nodes.fake_hardware import FakeHardware
+
+    fake = graph(FakeHardware)
+    fake.rig.advance(at=time.monotonic() + 0.02)  # the physics 20 ms ahead of now
+    ros_now = fake.get_clock().now().nanoseconds
+    fake._publish_true_state()
+    stamp = fake._msg.header.stamp
+    ahead = stamp.sec + 1e-9 * stamp.nanosec - ros_now * 1e-9
+    assert ahead == pytest.approx(0.02, abs=0.005)
+
+
 @pytest.mark.parametrize(("name", "value", "words"), [
     ("rig_overrides", "{not_a_param: 1}", "not_a_param"),
     ("rig_overrides", "[1, 2]", "mapping"),

@@ -38,6 +38,7 @@ class Recorder:
 
         self.rows: deque[tuple[float, ...]] = deque(maxlen=max_rows)
         self.true_theta: deque[tuple[float, float]] = deque(maxlen=max_rows)
+        self.true_omega: deque[tuple[float, float]] = deque(maxlen=max_rows)
         self._quiet = quiet
         node.create_subscription(Float64MultiArray, "afsmc_controller/state", self._on_state,
                                  QOS_STREAM)
@@ -55,6 +56,8 @@ class Recorder:
         if msg.position:
             stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
             self.true_theta.append((stamp, msg.position[0]))
+            if msg.velocity:
+                self.true_omega.append((stamp, msg.velocity[0]))
 
     def _progress(self) -> None:
         if self._quiet or not self.rows:

@@ -153,8 +153,17 @@ class FakeHardware(Node):
             self.get_logger().info(f"load set to {mass:g} kg")
 
     def _publish_true_state(self) -> None:
+        """Publish the rig's true angle [rad] and speed [rad/s], stamped when that state is.
+
+        The physics may already be past the clock read (the emulator's thread advanced it,
+        or this thread waited for its lock): the stamp is the ROS time of the state's own
+        model time, ``t_ros + (t_state - t_model(now))``, so finite differences of the angle
+        over the stamps are the joint's speed.
+        """
+        mono = time.monotonic()
         ros_ns = self.get_clock().now().nanoseconds
-        s = self.rig.true_state(at=time.monotonic())
+        s = self.rig.true_state(at=mono)
+        ros_ns += round((float(s["t"]) - self.rig.model_time(mono)) * 1e9)
         m = self._msg
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(ros_ns, 1_000_000_000)
         m.position[0], m.velocity[0] = s["theta"], s["omega"]

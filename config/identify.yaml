@@ -16,6 +16,8 @@
       seed: 1                      # PRBS seed
       settle_time: 1.0             # rest at the operating point first [s]
       pilot_time: 3.0              # amplitude corrected from the measured peak after this [s]
+      max_gap: 0.1                 # longer between two stamps (or back): excitation restarts [s]
+      max_restarts: 1              # restarts allowed after a broken record (0-3)
       duration: 30.0               # excitation [s], at most 60
       ramp_time: 0.5               # dP ramps (start, end, abort) [s]
       prior_a: [-1.9345, 0.9765]   # prior ARX a for the amplitude design (Table 1) [-]

@@ -280,6 +280,47 @@ def test_envelope_exit_ramps_out_and_aborts_with_a_clear_message() -> None:
     assert ramp.size == pytest.approx(0.5 / DT, abs=2)
 
 
+def _stamp_jump(at: float, by: float):
+    """Return stamps of a sensor clock that steps by ``by`` [s] at rig time ``at``."""
+    return lambda t: t + (by if t >= at else 0.0)
+
+
+@pytest.mark.parametrize("jump", [2.7, -0.5])
+def test_a_jump_of_the_sample_stamps_restarts_the_excitation(jump: float) -> None:
+    """A stall or a clock step breaks the record: excite again from there, analyse the rest.
+
+    Measured on a loaded machine through the graph: stamps 2.7 s apart in the middle of the
+    excitation (the samples kept arriving) left 626 of 4000 grid slots empty and rejected
+    the experiment.
+    """
+    rig = load_preset("realistic")
+    model = RigModel(rig, seed=1)
+    pressures: list[tuple[float, float]] = []
+    exp = run_experiment(Experiment(ExperimentConfig(duration=20.0)), model, latency=3e-4,
+                         pressures=pressures, stamps=_stamp_jump(12.0, jump))
+    assert exp.phase == DONE and exp.restarts == 1
+    assert f"stamps {jump + DT:+.3f} s apart" in exp.notice and "excitation restarted" in exp.notice
+    ds = dataset_of(exp, quantum_deg(model), pressures)
+    assert ds.missing == 0 and ds.n == exp.cfg.n_excite
+    assert ds.t[0] == 0.0  # the analysed excitation is the one after the jump
+    result = identify(ds)
+    assert result.ok, result.problems
+    s = result.structured
+    assert abs(s.dead_time - rig.valve_dead_time) <= max(0.2 * rig.valve_dead_time, 0.005)
+    assert abs(s.lag_tau - rig.valve_tau) <= max(0.2 * rig.valve_tau, 0.005)
+
+
+def test_a_second_jump_beyond_the_allowed_restarts_ends_the_experiment() -> None:
+    cfg = ExperimentConfig(duration=5.0, amplitude=4.0, max_restarts=0, ramp_time=0.1)
+    exp = run_experiment(Experiment(cfg), RigModel(load_preset("paper"), seed=0),
+                         stamps=_stamp_jump(4.0, 0.3))
+    assert exp.phase == ABORTED and exp.restarts == 0
+    assert "stamps +0.305 s apart" in exp.message and "no model identified" in exp.message
+    ramp = np.asarray(exp.record.u)[np.asarray(exp.record.phase) == "ramp"]
+    assert ramp[-1] == 0.0 and abs(ramp[0]) == pytest.approx(4.0)
+    assert np.max(np.abs(np.diff(ramp))) <= 4.0 * DT / 0.1 * 1.01  # a ramp, not a step
+
+
 def test_stop_request_ramps_out() -> None:
     exp = Experiment(ExperimentConfig(duration=5.0, amplitude=4.0, ramp_time=0.1))
     t = 0.0

@@ -117,3 +117,19 @@ def test_command_line_options_and_offline_parameters() -> None:
     assert values["experiment.duration"] == 12.0 and cross_check(values) is None
     with pytest.raises(ValueError, match="pilot_time"):
         offline_parameters(["-p", "experiment.duration:=2.0"])
+
+
+def test_a_jump_of_the_stamps_is_reported_once_as_a_restart() -> None:
+    s = session(**{"experiment.amplitude": 5000.0, "experiment.max_gap": 0.05})
+    assert s.start(publishers=1)
+    k = 0
+    while s.experiment.phase != "excite":
+        s.sample(["pam_joint"], [0.0], k * 5_000_000, k * T)
+        k += 1
+    while s.transition() is not None:  # the excitation's start
+        pass
+    s.sample(["pam_joint"], [0.0], k * 5_000_000 + 60_000_000, k * T)  # 65 ms after the last
+    kind, text = s.transition()
+    assert kind == "warn" and "+0.065 s apart" in text and "excitation restarted (1 of 1)" in text
+    assert s.transition() is None and s.status()[2]["restarts"] == 1
+    assert s.experiment.phase == "excite"

@@ -25,6 +25,13 @@ Phases
     A_{max})`, at most 3 A: a slower or stiffer rig than the prior (regulator lag, friction)
     is excited harder, a more responsive one more gently (1.5: a longer record reaches a
     higher peak, and friction and backlash make the response grow faster than A).
+
+    The record must be one regular stretch of samples: two consecutive stamps more than
+    ``max_gap`` apart, or a stamp not after the last (a stall of the machine the samples
+    did not share, a step of its clock), break it. The excitation then restarts from the
+    first PRBS bit on that sample, with the amplitude already found, and only the part after
+    the last restart is analysed; after ``max_restarts`` restarts the experiment ends
+    instead (ramp, ``aborted``).
 ``ramp``
     ΔP ramps linearly from its last value to 0 over ``ramp_time`` (never a step: this joint
     is lightly damped, a step of ΔP swings it through neutral), then ``done`` or ``aborted``.
@@ -87,6 +94,11 @@ class ExperimentConfig:
     pilot_time : float
         Excitation after which a designed amplitude is corrected from the measured peak [s]
         (0: no correction).
+    max_gap : float
+        Longest interval between two excitation samples' stamps that keeps the record
+        regular [s] (shorter gaps are interpolated in the analysis).
+    max_restarts : int
+        Restarts of the excitation allowed after a broken record (0-3).
     prior_a, prior_b : tuple of float
         Prior ARX model (Eq. 9, deg/kPa) used only to design the amplitude.
     """
@@ -103,6 +115,8 @@ class ExperimentConfig:
     seed: int = 1
     settle_time: float = 1.0
     pilot_time: float = 3.0
+    max_gap: float = 0.1
+    max_restarts: int = 1
     duration: float = 30.0
     ramp_time: float = 0.5
     prior_a: tuple[float, ...] = TABLE1_A
@@ -122,6 +136,8 @@ class ExperimentConfig:
             (self.settle_time >= 0.0 and self.ramp_time >= 0.0,
              "settle_time and ramp_time must be >= 0"),
             (0.0 <= self.pilot_time < self.duration, "need 0 <= pilot_time < duration"),
+            (self.max_gap >= 2.0 * self.dt, "max_gap must be >= 2 dt"),
+            (0 <= self.max_restarts <= 3, "max_restarts must be in 0..3"),
             (0.0 < self.duration <= MAX_DURATION, f"duration must be in (0, {MAX_DURATION}] s"),
             (len(self.prior_a) >= 1 and len(self.prior_b) >= 1, "prior model needs a and b"),
         ]
@@ -130,7 +146,8 @@ class ExperimentConfig:
                 raise ValueError(f"{reason}, got {self!r}")
         values = (self.dt, self.operating_point, self.amplitude, self.min_amplitude,
                   self.max_amplitude, self.peak_fraction, self.envelope, self.settle_time,
-                  self.pilot_time, self.duration, self.ramp_time, *self.prior_a, *self.prior_b)
+                  self.pilot_time, self.max_gap, self.duration, self.ramp_time, *self.prior_a,
+                  *self.prior_b)
         if not all(math.isfinite(v) for v in values):
             raise ValueError("experiment parameters must be finite")
 
@@ -202,6 +219,11 @@ class Experiment:
         """Amplitude of the pilot part (the prior model's design) [kPa]."""
         self._pilot_peak = 0.0
         self._pilot_pending = False
+        self.restarts = 0
+        """Restarts of the excitation after a broken record (module docstring)."""
+        self.notice = ""
+        """What the last restart was about (empty if none)."""
+        self._excite_index = 0  # record index of the first sample of the analysed excitation
         self.y0 = math.nan
         """Resting angle measured during settle [deg]."""
         self._t0 = math.nan  # stamp of the first sample
@@ -262,6 +284,10 @@ class Experiment:
                 f"angle {y:+.2f} deg left the envelope +/-{cfg.envelope:g} deg at "
                 f"t = {t - self._t0:.2f} s ({self.phase} phase): experiment ended, dP ramped "
                 f"to 0 over {cfg.ramp_time:g} s; no model identified"))
+        if self.phase == EXCITE:
+            gap = t - self.record.t[-1]
+            if gap > cfg.max_gap or gap <= 0.0:
+                self._restart(t, gap)
         if self.phase == SETTLE:
             u = self._settle(t, y)
         elif self.phase == EXCITE:
@@ -289,6 +315,26 @@ class Experiment:
         rec.phase.append(label)
         return u
 
+    def _restart(self, t: float, gap: float) -> None:
+        """Restart the excitation on sample ``t`` (stamps ``gap`` [s] apart), or end it."""
+        cfg = self.cfg
+        what = (f"two consecutive sample stamps {gap:+.3f} s apart at t = {t - self._t0:.2f} s "
+                f"(a stall of the machine or a step of its clock; at most "
+                f"{cfg.max_gap * 1e3:g} ms keeps the record regular)")
+        if self.restarts >= cfg.max_restarts:
+            self._start_ramp(t, ABORTED, (
+                f"{what}: the excitation record is broken and the {cfg.max_restarts} "
+                f"restart(s) allowed are used: experiment ended, dP ramped to 0 over "
+                f"{cfg.ramp_time:g} s; no model identified"))
+            return
+        self.restarts += 1
+        self.notice = (f"{what}: excitation restarted ({self.restarts} of "
+                       f"{cfg.max_restarts}); the samples before are not analysed")
+        self._t_excite = t
+        self._excite_index = len(self.record.t)
+        if self._pilot_pending:  # the pilot's peak starts over with its amplitude
+            self.amplitude, self._pilot_peak = self.pilot_amplitude, 0.0
+
     def _settle(self, t: float, y: float) -> float:
         cfg = self.cfg
         elapsed = t - self._t0
@@ -314,6 +360,7 @@ class Experiment:
             return self._ramp_value(t)
         self.phase = EXCITE
         self._t_excite = t
+        self._excite_index = len(self.record.t)
         self.pilot_amplitude = self.amplitude
         self._pilot_pending = cfg.amplitude == 0.0 and cfg.pilot_time > 0.0
         return cfg.operating_point + self.amplitude * float(self._s[0])
@@ -340,8 +387,12 @@ class Experiment:
 
     # ---------------------------------------------------------------------------- results
     def excitation_slice(self) -> slice:
-        """Return the indices of :attr:`record` sent in the ``excite`` phase."""
-        idx = [i for i, p in enumerate(self.record.phase) if p == EXCITE]
+        """Return the indices of :attr:`record` sent in the analysed ``excite`` phase.
+
+        That is the excitation after its last restart (all of it if it never restarted).
+        """
+        idx = [i for i, p in enumerate(self.record.phase)
+               if p == EXCITE and i >= self._excite_index]
         return slice(idx[0], idx[-1] + 1) if idx else slice(0, 0)
 
     def settle_values(self) -> np.ndarray:

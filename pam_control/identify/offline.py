@@ -8,6 +8,7 @@ for designing an experiment before running it on a rig, and for the documentatio
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from pam_control.core.units import DEG_PER_RAD, P0_PA, PA_PER_KPA
@@ -18,7 +19,8 @@ from pam_control.rig.physics import RigModel, counts_to_degrees
 
 def run_experiment(experiment: Experiment, model: RigModel, latency: float = 0.0,
                    max_samples: int = 100_000,
-                   pressures: list[tuple[float, float]] | None = None) -> Experiment:
+                   pressures: list[tuple[float, float]] | None = None,
+                   stamps: Callable[[float], float] | None = None) -> Experiment:
     """Step ``experiment`` on ``model`` until it finishes; return it (its record filled).
 
     Parameters
@@ -34,6 +36,9 @@ def run_experiment(experiment: Experiment, model: RigModel, latency: float = 0.0
     pressures : list, optional
         If given, receives ``(t, (P1 - P2)/2 [kPa])`` of the valve module's pressure sensors
         at every sample, as ``valve/muscle_1/pressure`` and ``valve/muscle_2/pressure`` report them.
+    stamps : callable, optional
+        The stamp [s] the sensor's clock gives the sample taken at rig time t (default: t):
+        a step of the machine's clock, or a stall the rig does not share, shows in it.
     """
     dt = experiment.cfg.dt
     if not 0.0 <= latency < dt:
@@ -44,10 +49,11 @@ def run_experiment(experiment: Experiment, model: RigModel, latency: float = 0.0
         t = t0 + k * dt
         model.advance_to(t)
         y = counts_to_degrees(model.sample_adc(), params)
+        stamp = t if stamps is None else stamps(t)
         if pressures is not None:
             p1, p2 = model.measured_pressures()
-            pressures.append((t, 0.5 * (p1 - p2) / PA_PER_KPA))
-        u = experiment.step(t, y)
+            pressures.append((stamp, 0.5 * (p1 - p2) / PA_PER_KPA))
+        u = experiment.step(stamp, y)
         model.advance_to(t + latency)
         model.set_valve_setpoints(P0_PA + u * PA_PER_KPA, P0_PA - u * PA_PER_KPA)
         if experiment.finished:

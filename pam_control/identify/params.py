@@ -63,6 +63,11 @@ IDENTIFY_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("experiment.pilot_time", 3.0, "excitation after which a designed amplitude is "
               "corrected from the measured peak (0 = off)", units="s", range=(0.0, 30.0),
               **_RO),
+    ParamSpec("experiment.max_gap", 0.1, "longest interval between two excitation samples' "
+              "stamps that keeps the record regular (a longer one, or a stamp going back, "
+              "restarts the excitation)", units="s", range=(0.01, 1.0), **_RO),
+    ParamSpec("experiment.max_restarts", 1, "restarts of the excitation allowed after a "
+              "broken record (then the experiment ends)", range=(0, 3), **_RO),
     ParamSpec("experiment.duration", 30.0, "excitation length (at most 60 s)", units="s",
               range=(1.0, 60.0), **_RO),
     ParamSpec("experiment.ramp_time", 0.5, "ramps of dP (start, end, abort): never a step",
@@ -118,7 +123,8 @@ def experiment_config(v: Mapping[str, Any]) -> ExperimentConfig:
         envelope=v["experiment.envelope"] * DEG_PER_RAD,
         prbs_order=v["experiment.prbs_order"], prbs_hold=v["experiment.prbs_hold"],
         seed=v["experiment.seed"], settle_time=v["experiment.settle_time"],
-        pilot_time=v["experiment.pilot_time"], duration=v["experiment.duration"],
+        pilot_time=v["experiment.pilot_time"], max_gap=v["experiment.max_gap"],
+        max_restarts=v["experiment.max_restarts"], duration=v["experiment.duration"],
         ramp_time=v["experiment.ramp_time"], prior_a=as_tuple(v["experiment.prior_a"]),
         prior_b=as_tuple(v["experiment.prior_b"]))
 

@@ -430,6 +430,8 @@ def finish(experiment: Any, result: IdentificationResult | None,
                f"{exp.cfg.prbs_hold}, +/-{exp.amplitude:.2f} kPa (pilot "
                f"{exp.pilot_amplitude:.2f} kPa), {exp.cfg.duration:g} s",
                "envelope": f"+/-{exp.cfg.envelope:.1f} deg", "seed": exp.cfg.seed}
+    if exp.restarts:
+        context["restarts"] = f"{exp.restarts}: {exp.notice}"
     files = write_outputs(result, out, params_path=target, context=context, source=rig)
     summary.update(result_summary(result))
     summary["report"] = str(files["report"])

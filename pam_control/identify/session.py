@@ -32,8 +32,12 @@ from pam_control.identify.report import finish
 
 __all__ = ["SAMPLE_GAP_LIMIT", "Session", "WATCHDOG_S", "applied_commands"]
 
-SAMPLE_GAP_LIMIT = 0.2
-"""No joint_states for this long [s] while running ends the experiment."""
+SAMPLE_GAP_LIMIT = 1.0
+"""No joint_states for this long [s] while running ends the experiment.
+
+Shorter stalls end in a restart of the excitation when the samples come back
+(:class:`~pam_control.identify.design.Experiment`); meanwhile nothing is commanded and the
+valve driver's watchdog holds, then ramps to, the safe state."""
 WATCHDOG_S = 0.02
 """The valve driver's command watchdog [s]: after it, its safe state ΔP = 0 is in effect."""
 MIN_ANALYSED_SAMPLES = 50
@@ -109,6 +113,7 @@ class Session:
         self._index: int | None = None
         self._created = self._last_sample = now
         self._reported = ""
+        self._restarts_reported = 0
 
     @property
     def finished(self) -> bool:
@@ -203,8 +208,14 @@ class Session:
                           "driver's watchdog holds the safe state)")
 
     def transition(self) -> tuple[str, str] | None:
-        """Return ``(kind, text)`` once per new phase/message: ``info`` or ``fault``, else None."""
+        """Return ``(kind, text)`` once per new phase/message or restart, else None.
+
+        ``kind``: ``info``, ``warn`` (the excitation restarted) or ``fault`` (it ended).
+        """
         exp = self.experiment
+        if exp.restarts != self._restarts_reported:
+            self._restarts_reported = exp.restarts
+            return "warn", exp.notice
         key = f"{exp.phase}:{exp.message}"
         if key == self._reported:
             return None
@@ -223,7 +234,7 @@ class Session:
         exp = self.experiment
         values = {"phase": exp.phase, "samples": len(exp.record.t),
                   "amplitude_kpa": exp.amplitude, "u_kpa": exp.u,
-                  "pressures": len(self.pressures)}
+                  "pressures": len(self.pressures), "restarts": exp.restarts}
         if self.start_error:
             return "ERROR", self.start_error, values
         if exp.phase == ABORTED:
@@ -267,6 +278,7 @@ class Session:
         started = time.monotonic()
         result = self.analyse(quantum_deg)
         extra = {"commands_not_applied": self.commands_not_applied,
+                 "restarts": self.experiment.restarts,
                  "setpoints_reported": len(self.applied), "pressures": len(self.pressures),
                  "analysis_s": time.monotonic() - started}
         return finish(self.experiment, result, self.params["output.dir"],

@@ -24,7 +24,7 @@ from sensor_msgs.msg import FluidPressure, JointState
 
 from pam_control.identify.params import IDENTIFY_PARAMS, cross_check
 from pam_control.identify.session import Session
-from pam_control.nodes.diagnostics import ERROR, LEVELS, Diagnostics
+from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics
 from pam_control.nodes.params import ParameterTable
 from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, steady_clock
 
@@ -106,6 +106,8 @@ class Identify(Node):
         kind, text = event
         if kind == "fault":
             self._diag.fault("experiment", text, ERROR)
+        elif kind == "warn":
+            self._diag.fault("experiment_restarted", text, WARN)
         else:
             self.get_logger().info(text)
 

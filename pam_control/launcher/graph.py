@@ -29,6 +29,12 @@ from pam_control.launcher.figures import write_outputs
 from pam_control.launcher.recorder import MAX_ROWS, Recorder, snapshot, summarize
 
 LIFECYCLE_NODES = ("valve_driver", "angle_sensor")
+"""The drivers, valves first: the order of configuration and of the safe state."""
+ACTIVATION_ORDER = ("angle_sensor", "valve_driver")
+"""The order of activation: the valve driver last, just before the executor spins. Once
+active, it must refresh the module's setpoints within the RPDO deadline (100 ms), which it
+does only when spun; activated first, the angle sensor's activation kept it from that and
+the module fell back (an EMCY and a WARN on every start-up)."""
 #: Seconds the graph runs before the reference starts (see Graph.start).
 WARM_UP_S = 1.5
 #: Set in the children's environment: they die with bringup (see nodes.runtime.run_node).
@@ -162,10 +168,10 @@ class Graph:
 
         ``max_rows`` bounds the recorder (the newest rows are kept).
         """
-        for name in LIFECYCLE_NODES:
-            node = self.nodes[name]
-            for step in ("trigger_configure", "trigger_activate"):
-                result = getattr(node, step)()
+        for step, order in (("trigger_configure", LIFECYCLE_NODES),
+                            ("trigger_activate", ACTIVATION_ORDER)):
+            for name in order:
+                result = getattr(self.nodes[name], step)()
                 if "SUCCESS" not in str(result):
                     raise RuntimeError(f"{name}: {step[8:]} failed ({result})")
         if not _wait_for_graph(self.node, self.executor, timeout):

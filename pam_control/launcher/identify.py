@@ -25,7 +25,9 @@ from pam_control.nodes.identify import NODE_NAME, Identify
 
 __all__ = ["fake_rig_nodes", "finish_run", "main"]
 
-FAKE_RIG = ("fake_hardware", "valve_driver", "angle_sensor")
+FAKE_RIG = ("fake_hardware", "angle_sensor", "valve_driver")
+"""Created (and autostarted) in this order: the valve driver last, just before the executor
+spins (it refreshes the module's setpoints within the RPDO deadline only when spun)."""
 _stop: list[int] = []
 
 

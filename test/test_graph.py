@@ -21,6 +21,7 @@ import pytest
 from pam_test_utils import REPO, spin_until
 
 from pam_control.core import metrics
+from pam_control.core.state_layout import COL
 from pam_control.core.trajectories import make_trajectory
 from pam_control.core.units import DEG_PER_RAD, P0_PA
 from pam_control.experiments.offline import (
@@ -61,8 +62,9 @@ def graph_env(ros_context: Any) -> Iterator[Any]:
 
 def _tracking(graph: Graph) -> tuple[dict[str, float], np.ndarray]:
     rows = np.asarray(graph.recorder.rows, dtype=float)
-    t = rows[:, 0] - rows[0, 0]
-    summary = metrics.tracking_summary(t, rows[:, 3] * DEG_PER_RAD, rows[:, 6] / 1e3, 0.005,
+    t = rows[:, COL.t_sample] - rows[0, COL.t_sample]
+    summary = metrics.tracking_summary(t, rows[:, COL.e] * DEG_PER_RAD, rows[:, COL.u] / 1e3,
+                                       0.005,
                                        t_settle=T_SETTLE)
     return summary, rows
 
@@ -74,7 +76,7 @@ MAX_RIDE_THROUGH_S = 0.2
 
 def _longest_gap(rows: np.ndarray) -> float:
     """Longest interval [s] between consecutive controller samples of ``rows``."""
-    return float(np.max(np.diff(rows[:, 0]))) if rows.shape[0] > 1 else float("inf")
+    return float(np.max(np.diff(rows[:, COL.t_sample]))) if rows.shape[0] > 1 else float("inf")
 
 
 def _p95(t: np.ndarray, err: np.ndarray) -> float:
@@ -120,14 +122,15 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
         f"the loop stalled for {run['stall'] * 1e3:.0f} ms in both attempts"
     rows, summary = run["rows"], run["summary"]
     assert rows.shape[0] >= 0.9 * DURATION / 0.005, "the loop did not run at ~200 Hz"
-    assert np.all(np.isfinite(rows[:, :8])) and np.all(rows[:, 8] >= 0), "protective stop"
+    assert np.all(np.isfinite(rows[:, :COL.mode])) and np.all(rows[:, COL.mode] >= 0), \
+        "protective stop"
     bound = 2.0 * _offline_p95(mode, run["median_latency"], DURATION) + 0.3
-    p95 = _p95(rows[:, 0] - rows[0, 0], rows[:, 3] * DEG_PER_RAD)
+    p95 = _p95(rows[:, COL.t_sample] - rows[0, COL.t_sample], rows[:, COL.e] * DEG_PER_RAD)
     assert p95 <= bound, (
         f"p95 |e| {p95:.3f} deg > bound {bound:.3f} deg (RMSE {summary['rmse']:.3f}, max |e| "
         f"{summary['max_abs']:.2f} deg); watchdog trips {run['watchdog_trips']}, stale "
         f"commands {run['rejected_stale']}, missed samples "
-        f"{metrics.missed_samples(rows[:, 0], 0.005)}")
+        f"{metrics.missed_samples(rows[:, COL.t_sample], 0.005)}")
     # commands flow: a loaded machine may make a few late enough to be rejected as stale
     assert run["accepted"] >= 0.95 * rows.shape[0]
 
@@ -164,7 +167,6 @@ def test_messages_fit_their_types_absolute_pressures_and_no_effort(graph_env: An
     from sensor_msgs.msg import FluidPressure, JointState
 
     from pam_control.core.joint import AMBIENT_PA
-    from pam_control.core.state_layout import COL
     from pam_control.nodes.qos import QOS_STREAM
 
     ns = "/pam_types"
@@ -291,7 +293,8 @@ def test_two_joints_in_two_namespaces_do_not_hear_each_other(graph_env: Any) -> 
     rows = {}
     for name, g in (("left", left), ("right", right)):
         data = np.asarray(g.recorder.rows, dtype=float)
-        rows[name] = np.column_stack([data[:, 0], data[:, 1:3] * DEG_PER_RAD])  # t, y*, y
+        rows[name] = np.column_stack([data[:, COL.t_sample], data[:, [COL.y_ref, COL.y]]
+                                      * DEG_PER_RAD])  # t, y*, y
     for name, amplitude in (("left", 10.0), ("right", 25.0)):
         own = rows[name]
         assert np.max(np.abs(own[:, 1])) == pytest.approx(amplitude, rel=0.05)
@@ -417,10 +420,10 @@ def _assert_rode_through(graph: Graph, speed: float, bound: float, since: float)
     driver tracking.
     """
     rows = np.asarray(graph.recorder.rows, dtype=float)
-    assert np.all(rows[:, 8] >= 0), "protective stop after the stall"
+    assert np.all(rows[:, COL.mode] >= 0), "protective stop after the stall"
     assert speed < bound, f"joint swung at {speed:.0f} deg/s after the stall"
-    late = rows[rows[:, 0] > since]
-    err = np.abs(late[:, 3]) * DEG_PER_RAD
+    late = rows[rows[:, COL.t_sample] > since]
+    err = np.abs(late[:, COL.e]) * DEG_PER_RAD
     assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
     assert graph.nodes["valve_driver"]._guard.state == "tracking"
 
@@ -495,14 +498,13 @@ def test_a_planner_trajectory_away_from_the_joint_is_followed_smoothly(graph_env
         graph.executor.remove_node(planner)
         planner.destroy_node()
     rows = np.asarray(graph.recorder.rows, dtype=float)
-    assert np.all(rows[:, 8] >= 0), "protective stop while following the planner"
+    assert np.all(rows[:, COL.mode] >= 0), "protective stop while following the planner"
     truth = np.asarray(graph.recorder.true_theta, dtype=float)
     after = truth[truth[:, 0] > t_sent]
     assert abs(after[-1, 1] - goal) < np.deg2rad(1.0), "goal not reached within 1 deg"
     speed = _true_speed(graph, t_sent)
     # the reference starts at the joint and moves at the planner's pace (17 deg in 1 s from
     # rest: 35 deg/s at its peak measured); jumping to the first point is 17 deg in one tick
-    from pam_control.core.state_layout import COL
 
     late = rows[rows[:, COL.t_sample] > t_sent]
     ref_speed = np.abs(np.diff(late[:, COL.y_ref]) / np.diff(late[:, COL.t_sample])) * DEG_PER_RAD

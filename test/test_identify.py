@@ -310,6 +310,22 @@ def test_a_jump_of_the_sample_stamps_restarts_the_excitation(jump: float) -> Non
     assert abs(s.lag_tau - rig.valve_tau) <= max(0.2 * rig.valve_tau, 0.005)
 
 
+def test_the_pressure_at_rest_is_the_settles_after_a_restart() -> None:
+    """The rest window ends at the first excitation sample, not at a restart's."""
+    rest: list[float] = []
+    for jump in (0.0, 0.15):
+        model = RigModel(load_preset("realistic"), seed=1)
+        pressures: list[tuple[float, float]] = []
+        exp = run_experiment(Experiment(ExperimentConfig(duration=20.0)), model,
+                             latency=3e-4, pressures=pressures, stamps=_stamp_jump(12.0, jump))
+        first = exp.record.phase.index(EXCITE)
+        lo, hi = exp.rest_interval
+        assert hi == exp.record.t[first] and hi - lo == exp.cfg.settle_time
+        rest.append(float(np.mean([p for t, p in pressures if lo <= t < hi])))
+    assert exp.restarts == 1
+    assert rest[1] == pytest.approx(rest[0], abs=1e-9)  # -3.3 kPa off before (mid-PRBS)
+
+
 def test_a_second_jump_beyond_the_allowed_restarts_ends_the_experiment() -> None:
     cfg = ExperimentConfig(duration=5.0, amplitude=4.0, max_restarts=0, ramp_time=0.1)
     exp = run_experiment(Experiment(cfg), RigModel(load_preset("paper"), seed=0),

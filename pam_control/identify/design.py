@@ -227,7 +227,8 @@ class Experiment:
         self.y0 = math.nan
         """Resting angle measured during settle [deg]."""
         self._t0 = math.nan  # stamp of the first sample
-        self._t_excite = math.nan  # stamp of the first excitation sample
+        self._t_excite = math.nan  # stamp of the first sample of the analysed excitation
+        self._t_first_excite = math.nan  # stamp of the first excitation sample (settle's end)
         self._rest_start = math.inf  # stamp where the rest window (y0, noise) begins
         self._ramp: tuple[float, float, float] | None = None  # (t_start, u_start, duration)
         self._end_phase = DONE
@@ -359,7 +360,7 @@ class Experiment:
             self._start_ramp(t, ABORTED, f"cannot excite: {exc}; experiment ended")
             return self._ramp_value(t)
         self.phase = EXCITE
-        self._t_excite = t
+        self._t_excite = self._t_first_excite = t
         self._excite_index = len(self.record.t)
         self.pilot_amplitude = self.amplitude
         self._pilot_pending = cfg.amplitude == 0.0 and cfg.pilot_time > 0.0
@@ -394,6 +395,16 @@ class Experiment:
         idx = [i for i, p in enumerate(self.record.phase)
                if p == EXCITE and i >= self._excite_index]
         return slice(idx[0], idx[-1] + 1) if idx else slice(0, 0)
+
+    @property
+    def rest_interval(self) -> tuple[float, float]:
+        """Return the ``(start, end)`` stamps [s] of the rest before the excitation.
+
+        Its last ``settle_time``, ending at the first excitation sample (not a restart's: the
+        joint was excited then); NaN before the excitation began.
+        """
+        end = self._t_first_excite
+        return end - self.cfg.settle_time, end
 
     def settle_values(self) -> np.ndarray:
         """Return the angles [deg] measured at rest (the last window of ``settle``)."""

@@ -77,8 +77,8 @@ def dataset_of(experiment: Experiment, quantum: float = 0.0,
     if pressures:
         pt = [t for t, _ in pressures]
         pv = [p for _, p in pressures]
-        t_ex = rec.t[sl.start]
-        rest = [p for t, p in pressures if t_ex - experiment.cfg.settle_time <= t < t_ex]
+        rest_from, rest_to = experiment.rest_interval
+        rest = [p for t, p in pressures if rest_from <= t < rest_to]
         rest_p = sum(rest) / len(rest) if rest else None
     return make_dataset(rec.t[sl], rec.y[sl], rec.u[sl], y0=experiment.y0,
                         u0=experiment.cfg.operating_point, rest=experiment.settle_values(),

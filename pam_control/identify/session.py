@@ -253,8 +253,8 @@ class Session:
         sl = exp.excitation_slice()
         if sl.stop - sl.start < MIN_ANALYSED_SAMPLES:
             return None
-        t_ex = rec.t[sl.start]
-        rest_p = [p for t, p in self.pressures if t_ex - exp.cfg.settle_time <= t < t_ex]
+        rest_from, rest_to = exp.rest_interval
+        rest_p = [p for t, p in self.pressures if rest_from <= t < rest_to]
         u = applied_commands(rec.t, rec.u, self.t0_ns or 0, self.applied, exp.cfg.dt)
         self.commands_not_applied = int(np.sum(np.asarray(u)[sl] != np.asarray(rec.u)[sl]))
         ds = make_dataset(

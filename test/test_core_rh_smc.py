@@ -290,3 +290,49 @@ def test_robustness_report_for_the_identify_tool() -> None:
     assert "paper's SMC (Eq. 16), for comparison | unsafe" in text
     slow = robustness_report([-1.9345, 0.9765], [0.0126, 0.0124], 0.040, 0.080)
     assert "| law | verdict |" in slow
+
+
+def test_a_preview_of_a_linear_reference_is_the_extrapolation() -> None:
+    """On a ramp the preview and the linear extrapolation are the same references: same u."""
+    ramp = [1.0 + 0.02 * j for j in range(40)]
+    a = make_rh_afsmc(dead_time=0.030, lag_tau=0.030)
+    b = make_rh_afsmc(dead_time=0.030, lag_tau=0.030)
+    assert a.preview_steps == 6 + 8
+    plant = DelayedArxPlant(6, 0.030)
+    for k in range(25):
+        a.set_preview(ramp[k:k + a.preview_steps + 1])
+        ua = a.step(plant.y[0], ramp[k], ramp[k + 1])
+        ub = b.step(plant.y[0], ramp[k], ramp[k + 1])
+        assert ua == pytest.approx(ub, abs=1e-9)
+        plant.step(ua)
+    short = ramp[: a.preview_steps]  # one too few, or not finite: ignored (extrapolation)
+    for bad in (short, [*ramp[:5], math.nan, *ramp[6:]]):
+        a.set_preview(bad)
+        b.set_preview(None)
+        assert a.step(plant.y[0], ramp[0], ramp[1]) == pytest.approx(
+            b.step(plant.y[0], ramp[0], ramp[1]), abs=1e-9)
+
+
+def test_the_preview_tracks_a_fast_sine_behind_dead_time_and_lag_better() -> None:
+    """1 Hz sine behind 30 ms + 30 ms: the preview at least halves the RMSE (0.71 -> 0.02 deg).
+
+    The linear extrapolation over d + H = 14 samples misses the sine's curvature (1.9 deg at
+    the end of the span); the preview does not.
+    """
+
+    def ref(k: int) -> float:
+        return 20.0 * math.sin(2 * math.pi * 1.0 * k * T)
+
+    rmse = {}
+    for use in (False, True):
+        ctrl = make_rh_afsmc(dead_time=0.030, lag_tau=0.030)
+        plant = DelayedArxPlant(6, 0.030)
+        err = []
+        for k in range(2000):
+            if use:
+                ctrl.set_preview([ref(k + j) for j in range(ctrl.preview_steps + 1)])
+            ctrl.step(plant.y[0], ref(k), ref(k + 1))
+            plant.step(ctrl.u, 0.0)
+            err.append(ref(k + 1) - plant.y[0])
+        rmse[use] = float(np.sqrt(np.mean(np.square(err[600:]))))
+    assert rmse[True] < 0.5 * rmse[False], rmse

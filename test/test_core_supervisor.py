@@ -302,3 +302,37 @@ def test_a_model_without_dc_gain_is_refused_for_the_stop_ramp() -> None:
     values = {**default_values(), **{s.name: s.default for s in SUPERVISOR_PARAMS}}
     with pytest.raises(ValueError, match="DC gain"):
         supervisor_config({**values, "model.b": [0.01, -0.01]})
+
+
+class PreviewSineRef(SineRef):
+    """SineRef that also previews y*(t + jT)."""
+
+    def preview(self, t_ns: int, period_ns: int, n: int) -> list[float]:
+        return [10.0 * math.sin(math.pi * (t_ns + j * period_ns) * 1e-9) for j in range(n + 1)]
+
+
+def test_the_loop_hands_the_rig_matched_law_the_references_preview_blended_too() -> None:
+    loop = make_loop("rh_afsmc", ref=PreviewSineRef(), reentry_blend=0.5)
+    core = loop.controller
+    n = core.preview_steps
+    assert n > 1
+    seen: list = []
+    give = core.set_preview
+    core.set_preview = lambda refs: (seen.append(refs), give(refs))  # type: ignore[method-assign]
+    plant = Plant()
+    run(loop, plant, 0, 300)
+    assert len(seen) == 300 and all(r is not None and len(r) == n + 1 for r in seen)
+    ref = PreviewSineRef().preview(299 * T, T, n)
+    assert seen[-1] == pytest.approx(ref, abs=1e-12)
+    # after a stall the loop blends from the joint: the preview carries the same offset
+    loop.step(340 * T, plant.y[0])
+    seen.clear()
+    tick = loop.step(341 * T, plant.y[0])
+    assert tick.kind == COMMAND and seen[-1][0] == pytest.approx(tick.y_ref, abs=1e-9)
+    assert abs(seen[-1][0] - PreviewSineRef().preview(341 * T, T, n)[0]) > 0.1  # blended
+    # a reference without a preview: none given, the law extrapolates
+    plain = make_loop("rh_afsmc")
+    calls: list = []
+    plain.controller.set_preview = calls.append  # type: ignore[method-assign]
+    run(plain, Plant(), 0, 5)
+    assert calls == [None] * 5

@@ -123,6 +123,18 @@ def test_store_lookup_statuses() -> None:
     assert len(store) == 0 and store.newest is None
 
 
+def test_store_preview_ahead_of_the_sample_or_none() -> None:
+    store = WindowStore(depth=2)
+    assert store.preview(T0, T_NS, 4) is None
+    traj = make_trajectory("ramp", final=100.0, rate=100.0)  # 100 deg/s from t = 0
+    store.add(uniform_window(traj, 0.0, n=51, t0_ns=T0))  # 0.25 s
+    got = store.preview(T0 + 30_000_000, T_NS, 4)
+    assert got == pytest.approx([3.0, 3.5, 4.0, 4.5, 5.0])
+    assert store.lookup(T0 + 30_000_000, T0 + 35_000_000)[:2] == pytest.approx(got[:2])
+    # the span must lie in one window: past its end, no preview (the law extrapolates)
+    assert store.preview(T0 + 240_000_000, T_NS, 4) is None
+
+
 def test_hermite_trajectory_through_points() -> None:
     times = [0.0, 0.5, 1.0, 2.0]
     pos = [0.0, 1.0, 0.5, 2.0]

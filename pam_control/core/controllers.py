@@ -948,6 +948,17 @@ class JointController:
         coast = getattr(self._active, "coast", None)
         return bool(coast is not None and coast(missed, y_ref_prev))
 
+    @property
+    def preview_steps(self) -> int:
+        """Reference samples ahead the active controller uses (0: only ``y_ref_next``)."""
+        return getattr(self._active, "preview_steps", 0)
+
+    def set_preview(self, refs: Any) -> None:
+        """Give the active controller's next step the reference ahead (if it takes one)."""
+        set_preview = getattr(self._active, "set_preview", None)
+        if set_preview is not None:
+            set_preview(refs)
+
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         """Step the active controller; angles [deg], returns the applied command [kPa].
 

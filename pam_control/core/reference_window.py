@@ -290,6 +290,13 @@ class WindowStore:
     def __len__(self) -> int:
         return len(self._windows)
 
+    def preview(self, t_ns: int, period_ns: int, n: int) -> list[float] | None:
+        """Return :math:`y^*(t + jT)` for j = 0 … n from the newest window covering them all.
+
+        None if no window covers the whole span (the caller then extrapolates).
+        """
+        return _preview_of(self._windows, t_ns, period_ns, n)
+
     def lookup(self, t_now_ns: int, t_next_ns: int) -> tuple[float, float, int]:
         """Return the reference at the sample and one period later, from the newest covering window.
 
@@ -322,6 +329,16 @@ class WindowStore:
             w = windows[0]
             return w(t_now_ns), w(t_next_ns), STALE
         return math.nan, math.nan, NO_WINDOW
+
+
+def _preview_of(windows: list[ReferenceWindow], t_ns: int, period_ns: int, n: int
+                ) -> list[float] | None:
+    """:math:`y^*(t + jT)`, j = 0 … n, from the newest window covering all of them, or None."""
+    last = t_ns + n * period_ns
+    for w in windows:
+        if w.t0_ns <= t_ns and last <= w.end_ns:
+            return [w(t_ns + j * period_ns) for j in range(n + 1)]
+    return None
 
 
 class HermiteTrajectory:

@@ -28,8 +28,11 @@ Law at tick k, after measuring :math:`y_k`:
    sample of loop delay
    :math:`h = 1 + d + \tau_v/T`; frozen while the command is clipped and the update pushes it
    further out); :math:`\hat p_k = D_k^T W(s_k)` (Eq. 20), an offset on every predicted output.
-3. Free response (commands held at :math:`u_{k-1}`), references extrapolated linearly,
-   :math:`y^*_{k+j} = y^*_k + j (y^*_{k+1} - y^*_k)`; :math:`\hat s^0_{k+j}`.
+3. Free response (commands held at :math:`u_{k-1}`); the references
+   :math:`y^*_{k+j}`, j = 1 … d + H, from the reference's preview when the loop gives one
+   (:meth:`RecedingHorizonSMC.set_preview`: the reference generator's window looks 0.5 s
+   ahead), else extrapolated linearly, :math:`y^*_{k+j} = y^*_k + j (y^*_{k+1} - y^*_k)`
+   (the paper's law knows :math:`y^*_{k+1}` only); :math:`\hat s^0_{k+j}`.
 4. Moves :math:`\Delta u = (\Delta u_k, \dots, \Delta u_{k+M-1})` (held after the last) minimise
 
    .. math::
@@ -589,6 +592,7 @@ class RecedingHorizonSMC:
         """Return to the initial state: no history, D = D0, zero bias, regulators at rest."""
         n, m, d = len(self._a), len(self._b), self._tm.d
         self._started = False
+        self._preview: Sequence[float] | None = None
         self._yh = [0.0] * n  # (filtered) outputs y_{k-1} ... y_{k-n}
         self._vh = [0.0] * m  # effective inputs v_{k-1} ... v_{k-m}
         self._uh = [0.0] * (d + 1)  # commands u_{k-1} ... u_{k-d-1}
@@ -730,6 +734,25 @@ class RecedingHorizonSMC:
         return True
 
     # ------------------------------------------------------------------ step
+    @property
+    def preview_steps(self) -> int:
+        r"""Samples ahead n = d + H the step uses, :math:`y^*_{k+1} \dots y^*_{k+n}`."""
+        return self._tm.d + self._h
+
+    def set_preview(self, refs: Sequence[float] | None) -> None:
+        r"""Give the next :meth:`step` the reference ahead: ``refs[j]`` = :math:`y^*(t_k + jT)`.
+
+        j = 0 … :attr:`preview_steps` [deg] (``refs[0]``, ``refs[1]`` are the step's
+        ``y_ref_now``, ``y_ref_next``). Used by that step only; None, too short or not finite:
+        the step extrapolates linearly from ``y_ref_now``, ``y_ref_next``. With H = 1 and no
+        dead time it changes nothing (the paper's law sees :math:`y^*_{k+1}` only).
+        """
+        n = self._tm.d + self._h
+        if refs is None or len(refs) <= n or not all(math.isfinite(r) for r in refs[: n + 1]):
+            self._preview = None
+        else:
+            self._preview = refs
+
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         r"""One control period: measure :math:`y_k` [deg], return the applied :math:`u_k` [kPa].
 
@@ -756,7 +779,8 @@ class RecedingHorizonSMC:
         bias = self._bias
         # 3. free response of the sliding variable; 4. the first move
         pred = self._free_response(ys, d_dist, p_hat, bias)
-        du = self._move(pred, y_f, e, s, y_ref_now, y_ref_next - y_ref_now)
+        preview, self._preview = self._preview, None
+        du = self._move(pred, y_f, e, s, y_ref_now, y_ref_next - y_ref_now, preview)
         if self._match_pending and self._bias_den != 0.0:
             bias -= du / self._bias_den
             du = 0.0
@@ -839,23 +863,28 @@ class RecedingHorizonSMC:
                                d_dist + p_hat + bias, steps)
 
     def _move(self, pred: list[float], y_f: float, e: float, s: float, y_ref_now: float,
-              dr: float) -> float:
-        r"""Step 4: the first move :math:`K^T(\hat s^0 - c\,\hat s^0_{k+d})` [kPa]."""
+              dr: float, preview: Sequence[float] | None = None) -> float:
+        r"""Step 4: the first move :math:`K^T(\hat s^0 - c\,\hat s^0_{k+d})` [kPa].
+
+        References :math:`y^*_{k+j}` from ``preview`` if given, else the linear extrapolation.
+        """
         d, alpha, c = self._tm.d, self._alpha, self._c
+        ref = preview if preview is not None else [y_ref_now + j * dr
+                                                   for j in range(d + self._h + 1)]
         # s0_{k+j}, j = d .. d+h
         if d == 0:
             s_d = s
             e_last = e
         else:
-            e_dm1 = (y_ref_now + (d - 1) * dr) - (pred[d - 2] if d >= 2 else y_f)
-            e_last = (y_ref_now + d * dr) - pred[d - 1]
+            e_dm1 = ref[d - 1] - (pred[d - 2] if d >= 2 else y_f)
+            e_last = ref[d] - pred[d - 1]
             s_d = e_last + alpha * e_dm1
         du = 0.0
         ci = 1.0
         gain = self._gain
         for i in range(self._h):
             j = d + 1 + i
-            e_j = (y_ref_now + j * dr) - pred[j - 1]
+            e_j = ref[j] - pred[j - 1]
             ci *= c
             du += gain[i] * (e_j + alpha * e_last - ci * s_d)
             e_last = e_j

@@ -96,7 +96,11 @@ def is_saturated(u: float, u_min: float, u_max: float) -> bool:
 
 
 class Reference(Protocol):
-    """Where the loop reads :math:`y^*(t_k)` and :math:`y^*(t_k + T)` [deg]."""
+    """Where the loop reads :math:`y^*(t_k)` and :math:`y^*(t_k + T)` [deg].
+
+    A reference may also offer ``preview(t_ns, period_ns, n)``: :math:`y^*(t_k + jT)` for
+    j = 0 … n, or None (the loop gives it to a controller with ``preview_steps``).
+    """
 
     def lookup(self, t_now_ns: int, t_next_ns: int) -> tuple[float, float, int]:
         """``(y_now, y_next, status)`` with the status codes of ``reference_window``."""
@@ -110,6 +114,13 @@ class ArrayReference:
         self._refs = refs
         self._t0 = t0_ns
         self._period = period_ns
+
+    def preview(self, t_ns: int, period_ns: int, n: int) -> list[float]:
+        """:math:`y^*(t + jT)`, j = 0 … n, at the nearest grid points (held at the end)."""
+        last = len(self._refs) - 1
+        k = (t_ns - self._t0 + self._period // 2) // self._period
+        step = max(1, round(period_ns / self._period))
+        return [self._refs[min(max(0, k + j * step), last)] for j in range(n + 1)]
 
     def lookup(self, t_now_ns: int, t_next_ns: int) -> tuple[float, float, int]:
         """Nearest grid points of both times (held at the ends)."""
@@ -390,8 +401,12 @@ class ControlLoop:
             return self._reentry_hold(tick, t_ns, y)
         if timing == _OFF_GRID and self._hist[1] is not None:
             self._resync(t_ns, y)
-        if self._blend_ns and self._blend_t0:
+        blending = bool(self._blend_ns and self._blend_t0)
+        if blending:
             y_now, y_next = self._blend(t_ns, y_now, y_next)
+        n_ahead = getattr(self.controller, "preview_steps", 0)
+        if n_ahead > 1:
+            self._give_preview(t_ns, n_ahead, status, y_now, y_next, blending)
         try:
             u = self.controller.step(y, y_now, y_next)
         except NonFiniteMeasurementError as exc:
@@ -618,6 +633,31 @@ class ControlLoop:
         tick.y_ref = y
         return tick
 
+    def _give_preview(self, t_ns: int, n: int, status: int, y_now: float, y_next: float,
+                      blending: bool) -> None:
+        """Hand the controller :math:`y^*(t_k + jT)`, j = 0 … n (blended like y_now, y_next).
+
+        Only from a covering reference with a preview whose first two points are the step's
+        (else, or on any doubt, None: the controller extrapolates linearly).
+        """
+        preview = getattr(self.reference, "preview", None)
+        refs = preview(t_ns, self._period_ns, n) if (
+            preview is not None and status == COVERED) else None
+        if refs is not None and blending and self._blend_t0:
+            period = self._period_ns
+            refs = [r + self._blend_offset(t_ns + j * period) for j, r in enumerate(refs)]
+        if refs is not None and not (abs(refs[0] - y_now) < 1e-9 and abs(refs[1] - y_next) < 1e-9):
+            refs = None
+        self.controller.set_preview(refs)
+
+    def _blend_offset(self, t: int) -> float:
+        """Return the re-entry blend's offset d(t) [deg] (see :meth:`_blend`; 0 after it)."""
+        length = self._blend_len
+        x = min(1.0, max(0.0, (t - self._blend_t0) / length))
+        h00 = (2.0 * x - 3.0) * x * x + 1.0
+        h10 = ((x - 2.0) * x + 1.0) * x
+        return self._blend_d0 * h00 + self._blend_dv * length * 1e-9 * h10
+
     def _blend(self, t_ns: int, y_now: float, y_next: float) -> tuple[float, float]:
         r"""Blend from the re-entry into the reference: :math:`y^*(t) + d(t)`.
 
@@ -630,18 +670,11 @@ class ControlLoop:
         reference moves meanwhile (the smoothstep from a point at rest it replaces added up to
         0.7 times the reference's own speed: 105 deg/s on a 63 deg/s sine).
         """
-        length = self._blend_len
-
-        def offset(t: int) -> float:
-            x = min(1.0, max(0.0, (t - self._blend_t0) / length))
-            h00 = (2.0 * x - 3.0) * x * x + 1.0
-            h10 = ((x - 2.0) * x + 1.0) * x
-            return self._blend_d0 * h00 + self._blend_dv * length * 1e-9 * h10
-
-        if t_ns - self._blend_t0 >= length:
+        if t_ns - self._blend_t0 >= self._blend_len:
             self._blend_t0 = 0
             return y_now, y_next
-        return y_now + offset(t_ns), y_next + offset(t_ns + self._period_ns)
+        return (y_now + self._blend_offset(t_ns),
+                y_next + self._blend_offset(t_ns + self._period_ns))
 
     def _resync(self, t_ns: int, y: float) -> None:
         """Give the controller y(t_k - T) and e(t_k - T) on the nominal grid (linear interp.).

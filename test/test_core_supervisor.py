@@ -115,6 +115,49 @@ def test_reentry_after_a_stall_is_bumpless_and_blends_the_reference() -> None:
     assert e < 0.5  # tracking resumed
 
 
+class StallingRef(SineRef):
+    """The sine, but from ``t_a`` to ``t_b`` [ns] no window covers: its last point is held."""
+
+    def __init__(self, t_a: int, t_b: int) -> None:
+        self.t_a, self.t_b = t_a, t_b
+
+    def lookup(self, t_now: int, t_next: int) -> tuple[float, float, int]:
+        if self.t_a <= t_now < self.t_b:
+            held = super().lookup(self.t_a, self.t_a)[0]
+            return held, held, 2  # STALE
+        return super().lookup(t_now, t_next)
+
+
+def test_a_reference_that_returns_after_a_hold_is_blended_into_not_stepped_to() -> None:
+    """A stalled reference source (0.4 s held) comes back 9.5 deg on: no step, no stop.
+
+    Before, the loop took the returning reference as it was: a 9.5 deg step of y* in one
+    sample, beyond this loop's 8 deg tracking_error_limit (a protective stop; in the graph a
+    90 kPa command and the joint swung at ~300 deg/s).
+    """
+    ref = StallingRef(400 * T, 480 * T)  # held near the sine's zero crossing, at full speed
+    loop = make_loop(ref=ref, tracking_error_limit=8.0 / DEG, reentry_blend=0.5,
+                     reentry_speed=0.5)
+    plant = Plant()
+    y_refs, us = [], []
+    for k in range(0, 900):
+        tick = loop.step(k * T, plant.y[0])
+        assert tick.kind == COMMAND, (k, loop.stop_reason)
+        y_refs.append(tick.y_ref)
+        us.append(tick.u)
+        plant.apply(tick.u)
+    live = SineRef().lookup(480 * T, 480 * T)[0]
+    assert abs(live - y_refs[479]) > 9.0  # what the reference moved on by meanwhile
+    assert loop.counters["reference_rejoins"] == 1
+    steps = [abs(b - a) for a, b in zip(y_refs[470:], y_refs[471:], strict=False)]
+    # the sine moves 0.16 deg per sample; the blend adds at most its angle term's speed
+    assert max(steps) < 0.5
+    assert max(abs(b - a) for a, b in zip(us[470:], us[471:], strict=False)) < 10.0
+    # blended for 1.5 * 9.5 deg / 28.6 deg/s ~ 0.5 s, then y* itself, tracked
+    assert y_refs[-1] == SineRef().lookup(899 * T, 900 * T)[0]
+    assert abs(y_refs[-1] - plant.y[0]) < 0.5
+
+
 def test_following_error_stop_is_checked_before_the_command_and_ramps() -> None:
     loop = make_loop(tracking_error_limit=5.0 / DEG, max_joint_speed=1e3, max_joint_accel=1e9,
                      stop_rate=50e3)

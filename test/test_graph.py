@@ -369,11 +369,11 @@ def test_signal_to_bringup_puts_the_valves_safe_and_exits(processes: Any, sig: i
 
 
 def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, float, float] = (
-        0.0, 0.0, 0.0)) -> tuple[Graph, float, float]:
-    """Run the processes layout, SIGSTOP the controller for ``stall_s``, then starve it.
+        0.0, 0.0, 0.0), target: str = "afsmc_controller") -> tuple[Graph, float, float]:
+    """Run the processes layout, SIGSTOP the ``target`` process for ``stall_s``, then starve it.
 
     ``starved = (duration, period, pause)``: for ``duration`` [s] after the stall the
-    controller is stopped for ``pause`` [s] every ``period`` [s] (a loaded machine: samples
+    target is stopped for ``pause`` [s] every ``period`` [s] (a loaded machine: samples
     missed in runs of two or three, below the loop's restart gap). Returns the graph, the
     time of the stall and the peak joint speed [deg/s] after it (the fake rig's true speed).
     """
@@ -381,7 +381,7 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
                       amplitude_deg=20.0, namespace="/pam_stall")
     graph.start()
     graph.spin_for(3.0)
-    child = graph.children["afsmc_controller"]
+    child = graph.children[target]
     t_stop = time.time()
     child.send_signal(signal.SIGSTOP)
     try:
@@ -458,6 +458,27 @@ def test_a_longer_stall_on_a_starved_controller_does_not_swing_the_joint(
     graph, t_stop, speed = _stall_controller(graph_env, stall_s, starved=(3.0, 0.05, 0.015))
     print(f"peak joint speed after the stall: {speed:.0f} deg/s")
     _assert_rode_through(graph, speed, 200.0, since=t_stop + stall_s + 3.5)
+
+
+def test_a_stalled_reference_generator_is_rejoined_without_a_step(graph_env: Any) -> None:
+    """0.8 s SIGSTOP of the reference generator: the loop holds, then blends back in.
+
+    Its 0.5 s windows run out during the stall and the controller holds the last point; the
+    windows that then come have moved on by up to 20 deg. The loop blends into them from the
+    held point (ControlLoop._rejoin): no step of the tracked reference, no protective stop.
+    Before, the returning reference was taken as it was: a 5.9 deg step after a 0.6 s stall
+    (an 87 kPa command, the joint at ~280 deg/s), a protective stop after a longer one (the
+    CI failure of the starved-controller test, whose reference generator stalled as well).
+    """
+    stall_s = 0.8
+    graph, t_stop, speed = _stall_controller(graph_env, stall_s, target="reference_generator")
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    after = rows[rows[:, COL.t_sample] > t_stop]
+    ref_step = np.abs(np.diff(after[:, COL.y_ref])) * DEG_PER_RAD
+    # the 20 deg, 0.5 Hz sine moves 0.31 deg per sample; a step of the reference is not that
+    assert ref_step.max() < 1.0, f"the reference stepped by {ref_step.max():.1f} deg"
+    # the blend takes at most 1.5 x 25 deg / 28.6 deg/s ~ 1.3 s after the stall
+    _assert_rode_through(graph, speed, 150.0, since=t_stop + stall_s + 1.5)
 
 
 def test_a_planner_trajectory_away_from_the_joint_is_followed_smoothly(graph_env: Any) -> None:

@@ -17,6 +17,9 @@ beside its controller:
   the applied command, the next gives the speed), and the reference is blended from the
   joint's angle and speed into the commanded one over ``reentry_blend`` (a cubic), so a stall
   ends in resumed tracking without braking a swinging joint to rest first;
+* **reference rejoin** — a reference that covers the sample again after its last point was
+  held (a stalled generator or planner) has moved on; the loop goes on from the held point
+  and blends into it with the same cubic, never steps to it;
 * **plausibility** — a sample off the extrapolation of the last two by more than the largest
   possible acceleration allows (``max_joint_accel``), or implying a speed above
   ``max_joint_speed``, is a spike: it is not used (the last command is held for it);
@@ -85,7 +88,7 @@ _REENTRY_HISTORY = 4  # samples of the constant-speed history handed over at a r
 COUNTERS: tuple[str, ...] = (
     "samples", "commands", "missed_samples", "restarts", "resyncs", "out_of_order",
     "nonfinite", "implausible", "no_reference", "reference_stale", "reference_early",
-    "saturated", "protective_stop_samples", "protective_stops", "holds",
+    "saturated", "protective_stop_samples", "protective_stops", "holds", "reference_rejoins",
 )
 """Loop statistics kept by :class:`ControlLoop` (see the module docstring)."""
 
@@ -310,6 +313,8 @@ class ControlLoop:
         self._blend_t0 = 0
         self._blend_len = 1
         self._reenter = True
+        self._stale_since: int | None = None
+        self._ref_used: tuple[int, float, float] | None = None
         self.last_y = math.nan
 
     # ------------------------------------------------------------------------- state
@@ -399,11 +404,17 @@ class ControlLoop:
             return tick
         if timing == _REENTER and not self._reentry(t_ns, y, y_now, y_next):
             return self._reentry_hold(tick, t_ns, y)
+        if status == STALE:
+            if self._stale_since is None:
+                self._stale_since = t_ns
+        elif self._stale_since is not None:
+            self._rejoin(tick, t_ns, y_now, y_next, reentered=timing == _REENTER)
         if timing == _OFF_GRID and self._hist[1] is not None:
             self._resync(t_ns, y)
         blending = bool(self._blend_ns and self._blend_t0)
         if blending:
             y_now, y_next = self._blend(t_ns, y_now, y_next)
+        self._ref_used = (t_ns, y_now, y_next)
         n_ahead = getattr(self.controller, "preview_steps", 0)
         if n_ahead > 1:
             self._give_preview(t_ns, n_ahead, status, y_now, y_next, blending)
@@ -618,6 +629,43 @@ class ControlLoop:
             self._blend_len = max(self._blend_ns,
                                   round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
         return True
+
+    def _rejoin(self, tick: Tick, t_ns: int, y_now: float, y_next: float,
+                reentered: bool) -> None:
+        r"""Blend from the held reference back into one that covers the sample again.
+
+        While no window covers :math:`t_k + T` the loop holds the newest window's last point
+        (a stalled reference generator or planner); the reference that then arrives has moved
+        on, by up to its speed times the stall (21 deg after ~0.35 s of a 63 deg/s sine). Taken
+        as it is, that is a step of the reference in one sample: a 90 kPa command and a joint
+        swung at ~300 deg/s, or a protective stop beyond ``tracking_error_limit``. Instead the
+        reference goes on from where the loop's was, :math:`c_0 = r_p + v_p (t_k - t_p)` with the
+        last used reference :math:`r_p` and its speed :math:`v_p` (0 while held), and blends into
+        the new one with the re-entry's cubic (:meth:`_blend`): :math:`d(0) = c_0 - y^*(t_k)`,
+        :math:`\dot d(0) = v_p - \dot y^*(t_k)`, over at least ``reentry_blend`` and at the angle
+        term's ``reentry_speed``. A re-entry at this sample blends from the joint's own motion
+        already (``reentered``).
+        """
+        stale_s = (t_ns - (self._stale_since or t_ns)) * 1e-9
+        self._stale_since = None
+        prev = self._ref_used
+        if reentered or prev is None or not self._blend_ns:
+            return
+        t_p, r_p, r_p_next = prev
+        period = self.config.sample_period
+        v_p = (r_p_next - r_p) / period  # deg/s
+        d0 = r_p + v_p * (t_ns - t_p) * 1e-9 - y_now
+        dv = v_p - (y_next - y_now) / period
+        if abs(d0) < 1e-9 and abs(dv) < 1e-9:
+            return
+        self._blend_d0 = d0
+        self._blend_dv = dv
+        self._blend_t0 = t_ns
+        self._blend_len = max(self._blend_ns, round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
+        self.counters["reference_rejoins"] += 1
+        tick.fault = "reference_rejoined"
+        tick.message = (f"reference covers the sample again after {stale_s:.3f} s held: "
+                        f"blending {d0:+.2f} deg into it over {self._blend_len * 1e-9:.2f} s")
 
     def _reentry_hold(self, tick: Tick, t_ns: int, y: float) -> Tick:
         """Answer the first sample of a re-entry after a gap: the applied command, held."""

@@ -132,8 +132,8 @@ def test_a_reference_that_returns_after_a_hold_is_blended_into_not_stepped_to() 
     """A stalled reference source (0.4 s held) comes back 9.5 deg on: no step, no stop.
 
     Before, the loop took the returning reference as it was: a 9.5 deg step of y* in one
-    sample, beyond this loop's 8 deg tracking_error_limit (a protective stop; in the graph a
-    90 kPa command and the joint swung at ~300 deg/s).
+    sample, beyond this loop's 8 deg tracking_error_limit (a protective stop; in the graph an
+    87 kPa command and the joint at ~280 deg/s after a 5.9 deg step).
     """
     ref = StallingRef(400 * T, 480 * T)  # held near the sine's zero crossing, at full speed
     loop = make_loop(ref=ref, tracking_error_limit=8.0 / DEG, reentry_blend=0.5,

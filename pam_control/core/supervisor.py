@@ -636,12 +636,13 @@ class ControlLoop:
 
         While no window covers :math:`t_k + T` the loop holds the newest window's last point
         (a stalled reference generator or planner); the reference that then arrives has moved
-        on, by up to its speed times the stall (21 deg after ~0.35 s of a 63 deg/s sine). Taken
-        as it is, that is a step of the reference in one sample: a 90 kPa command and a joint
-        swung at ~300 deg/s, or a protective stop beyond ``tracking_error_limit``. Instead the
-        reference goes on from where the loop's was, :math:`c_0 = r_p + v_p (t_k - t_p)` with the
-        last used reference :math:`r_p` and its speed :math:`v_p` (0 while held), and blends into
-        the new one with the re-entry's cubic (:meth:`_blend`): :math:`d(0) = c_0 - y^*(t_k)`,
+        on, by up to its speed times the stall. Taken as it is, that is a step of the reference
+        in one sample (measured through the graph after a 0.6 s stall of the generator: 5.9 deg,
+        an 87 kPa command, the joint at ~280 deg/s), or a protective stop beyond
+        ``tracking_error_limit`` after a longer one. Instead the reference goes on from where the
+        loop's was, :math:`c_0 = r_p + v_p (t_k - t_p)` with the last used reference :math:`r_p`
+        and its speed :math:`v_p` (0 while held), and blends into the new one with the
+        re-entry's cubic (:meth:`_blend`): :math:`d(0) = c_0 - y^*(t_k)`,
         :math:`\dot d(0) = v_p - \dot y^*(t_k)`, over at least ``reentry_blend`` and at the angle
         term's ``reentry_speed``. A re-entry at this sample blends from the joint's own motion
         already (``reentered``).

@@ -11,7 +11,8 @@ the soak of issue 12) and, every ``--every`` seconds, records:
 
 The recorder keeps the last 60 s of the state stream only (``Graph.start(max_rows=...)``), so
 the memory figure is the graph's own, not the recorder filling up. Memory growth is the slope
-of a least-squares line through the RSS samples after ``--warm-up`` seconds. Nothing is
+of a least-squares line through the RSS samples after ``--warm-up`` seconds. A protective stop
+leaves its evidence: the recorder's last 60 s in ``<json stem>_stop<N>.npz``. Nothing is
 asserted: the script prints what it measured next to the issue's targets (no protective stop,
 flat memory) and writes it as JSON.
 
@@ -80,6 +81,7 @@ def soak(args: argparse.Namespace) -> dict:
         controller, valve = graph.nodes["afsmc_controller"], graph.nodes["valve_driver"]
         t0 = time.monotonic()
         next_t = t0
+        dumped = 0
         while context.ok() and time.monotonic() - t0 < args.duration:
             next_t += args.every
             graph.spin_for(max(0.0, next_t - time.monotonic()))
@@ -90,6 +92,9 @@ def soak(args: argparse.Namespace) -> dict:
                 **{k: int(loop[k]) for k in LOOP_COUNTERS},
                 **{f"valve_{k}": int(getattr(valve, k)) for k in VALVE_COUNTERS},
             })
+            if loop["protective_stops"] > dumped:
+                dumped = int(loop["protective_stops"])
+                _dump_stop(graph, controller, Path(args.json), dumped)
             if not args.quiet:
                 s = samples[-1]
                 print(f"  t={s['t_s']:7.1f} s  rss={s['rss_mb']:7.1f} MB  "
@@ -104,6 +109,22 @@ def soak(args: argparse.Namespace) -> dict:
     return {"config": {"duration_s": args.duration, "mode": args.mode, "preset": args.preset,
                        "layout": "composed", "every_s": args.every, "warm_up_s": args.warm_up},
             "samples": samples, "summary": summarize(samples, args.warm_up)}
+
+
+def _dump_stop(graph, controller, json_path: Path, n: int) -> None:
+    """Keep the evidence of protective stop ``n``: the recorder's last 60 s, beside the JSON.
+
+    ``<json stem>_stop<n>.npz`` holds the controller's state rows (``state_layout`` columns),
+    the fake rig's true angle and speed ``[t, value]`` and the stop's reason.
+    """
+    out = json_path.with_name(f"{json_path.stem}_stop{n}.npz")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = graph.recorder
+    np.savez_compressed(out, rows=np.asarray(list(rec.rows), dtype=float),
+                        true_theta=np.asarray(list(rec.true_theta), dtype=float),
+                        true_omega=np.asarray(list(rec.true_omega), dtype=float),
+                        reason=np.array(controller.loop.stop_reason))
+    print(f"  protective stop {n}: {controller.loop.stop_reason}; last 60 s in {out}", flush=True)
 
 
 def summarize(samples: list[dict], warm_up: float) -> dict:

@@ -376,29 +376,58 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     target is stopped for ``pause`` [s] every ``period`` [s] (a loaded machine: samples
     missed in runs of two or three, below the loop's restart gap). Returns the graph, the
     time of the stall and the peak joint speed [deg/s] after it (the fake rig's true speed).
+
+    A run that something else stalled beyond the ride-through (see :func:`_uninjected_stall`)
+    is not the scenario: it is closed and run once more, as the tracking test does.
     """
-    graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine", frequency=0.5,
-                      amplitude_deg=20.0, namespace="/pam_stall")
-    graph.start()
-    graph.spin_for(3.0)
-    child = graph.children[target]
-    t_stop = time.time()
-    child.send_signal(signal.SIGSTOP)
-    try:
-        graph.spin_for(stall_s)
-    finally:
-        child.send_signal(signal.SIGCONT)
-    duration, period, pause = starved
-    t_end = time.time() + duration
-    while time.time() < t_end:
-        graph.spin_for(period - pause)
+    for attempt in (1, 2):
+        graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
+                          frequency=0.5, amplitude_deg=20.0, namespace=f"/pam_stall_{attempt}")
+        graph.start()
+        graph.spin_for(3.0)
+        child = graph.children[target]
+        graph.longest_step_s = 0.0
+        t_stop = time.time()
         child.send_signal(signal.SIGSTOP)
         try:
-            graph.spin_for(pause)
+            graph.spin_for(stall_s)
         finally:
             child.send_signal(signal.SIGCONT)
-    graph.spin_for(3.0)
-    return graph, t_stop, float(_true_speed(graph, t_stop).max())
+        duration, period, pause = starved
+        t_end = time.time() + duration
+        while time.time() < t_end:
+            graph.spin_for(period - pause)
+            child.send_signal(signal.SIGSTOP)
+            try:
+                graph.spin_for(pause)
+            finally:
+                child.send_signal(signal.SIGCONT)
+        graph.spin_for(3.0)
+        other = _uninjected_stall(graph, t_stop + stall_s, time.time())
+        if other is None:
+            return graph, t_stop, float(_true_speed(graph, t_stop).max())
+        print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs once more")
+        graph.close()
+    raise AssertionError(f"both attempts stalled beyond the injected stall: {other}")
+
+
+def _uninjected_stall(graph: Graph, since: float, t_end: float) -> str | None:
+    """Why the run after ``since`` [s] is not the injected scenario, or None.
+
+    Beyond :data:`MAX_RIDE_THROUGH_S`: a single executor step of this process (its drivers and
+    fake rig frozen: on this VM a publish held by Fast DDS's shared-memory transport for 1-2 s
+    while the SIGSTOPped subscriber cannot answer the port's health check), or a gap in the
+    controller's state stream reaching this process, or that stream ending early.
+    """
+    if graph.longest_step_s > MAX_RIDE_THROUGH_S:
+        return f"this process blocked {graph.longest_step_s * 1e3:.0f} ms in one executor step"
+    rows = np.asarray(graph.recorder.rows, dtype=float)
+    t = rows[:, COL.t_sample]
+    t = np.append(t[t > since], t_end)
+    gap = float(np.max(np.diff(t))) if t.size > 1 else float("inf")
+    if gap > MAX_RIDE_THROUGH_S:
+        return f"the controller's state stream paused {gap * 1e3:.0f} ms"
+    return None
 
 
 def _true_speed(graph: Graph, since: float) -> np.ndarray:

@@ -162,6 +162,13 @@ class Graph:
             self.close()
             raise
         self.recorder: Recorder | None = None
+        self.longest_step_s = 0.0
+        """Longest single executor step of :meth:`spin_for` [s] (an idle step waits up to 50 ms).
+
+        Far beyond that, a callback of this process blocked: e.g. a publish held by Fast DDS's
+        shared-memory transport while a subscriber process is frozen (its port's health check
+        waits up to 1 s, measured 1.01 and 2.01 s in a joint_states publish), during which the
+        drivers and the fake rig of this process are frozen as well."""
 
     def start(self, timeout: float = 30.0, max_rows: int = MAX_ROWS) -> None:
         """Activate the drivers, wait for the graph to connect, start the reference.
@@ -189,9 +196,13 @@ class Graph:
 
     def spin_for(self, duration: float) -> None:
         """Spin the executor for ``duration`` seconds (returns early on shutdown)."""
-        deadline = time.monotonic() + duration
-        while self.context.ok() and time.monotonic() < deadline:
+        now = time.monotonic()
+        deadline = now + duration
+        while self.context.ok() and now < deadline:
             spin_once(self.executor)
+            before, now = now, time.monotonic()
+            if now - before > self.longest_step_s:
+                self.longest_step_s = now - before
 
     def close(self) -> None:
         """Safe state first (valves to their safe pressures), then stop and destroy all.

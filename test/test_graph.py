@@ -113,15 +113,18 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
     for attempt in (1, 2):
         run = _tracking_run(ros_context, layout=layout, mode=mode,
                             namespace=f"/pam_{layout}_{attempt}")
-        if run["stall"] <= MAX_RIDE_THROUGH_S:
+        starved = run["rows"].shape[0] < 0.9 * DURATION / 0.005
+        if run["stall"] <= MAX_RIDE_THROUGH_S and not starved:
             break
-        # a stall beyond the ride-through the package specifies (100 ms) is the machine's, not
-        # the graph's: the drivers hold and stop as designed, and the scenario runs once more
-        print(f"attempt {attempt}: the machine stalled the loop for {run['stall'] * 1e3:.0f} ms")
+        # a stall beyond the ride-through the package specifies (100 ms), or more than 10 % of
+        # the samples lost to a starved machine (hog run 10 on d36a6d3: 1044 of 1200), is the
+        # machine's, not the graph's: the scenario runs once more
+        print(f"attempt {attempt}: the machine stalled the loop for {run['stall'] * 1e3:.0f} ms"
+              f" and it ran {run['rows'].shape[0]} of {DURATION / 0.005:.0f} samples")
     assert run["stall"] <= MAX_RIDE_THROUGH_S, \
         f"the loop stalled for {run['stall'] * 1e3:.0f} ms in both attempts"
     rows, summary = run["rows"], run["summary"]
-    assert rows.shape[0] >= 0.9 * DURATION / 0.005, "the loop did not run at ~200 Hz"
+    assert rows.shape[0] >= 0.9 * DURATION / 0.005, "the loop did not run at ~200 Hz (twice)"
     assert np.all(np.isfinite(rows[:, :COL.mode])) and np.all(rows[:, COL.mode] >= 0), \
         "protective stop"
     bound = 2.0 * _offline_p95(mode, run["median_latency"], DURATION) + 0.3
@@ -162,12 +165,16 @@ def test_messages_fit_their_types_absolute_pressures_and_no_effort(graph_env: An
     """Issue 14: absolute FluidPressures (ambient + P0 + the law's dP), no JointState effort.
 
     Every FluidPressure topic of the graph carries an absolute pressure; pressure_command and
-    valve/applied are ambient + P0 + the dP the controller computed for that sample.
+    valve/applied are ambient + P0 + the dP the controller computed for that sample, while the
+    driver tracks. (A stall of this process beyond the module's RPDO deadline makes the driver
+    resume by a slew from the module's fallback output, whose applied values are rightly not the
+    commands: hog run 9 on d36a6d3, 23 kPa slewed at 25 kPa/s.)
     """
     from sensor_msgs.msg import FluidPressure, JointState
+    from std_msgs.msg import String
 
     from pam_control.core.joint import AMBIENT_PA
-    from pam_control.nodes.qos import QOS_STREAM
+    from pam_control.nodes.qos import QOS_LATCHED, QOS_STREAM
 
     ns = "/pam_types"
     graph = graph_env(layout="composed", mode="rh_afsmc", trajectory="sine", frequency=0.5,
@@ -182,6 +189,13 @@ def test_messages_fit_their_types_absolute_pressures_and_no_effort(graph_env: An
             if topic.startswith(ns + "/") and name in types:
                 got[topic] = []
                 graph.node.create_subscription(cls, topic, got[topic].append, QOS_STREAM)
+    states: list[tuple[float, bool]] = []  # receive time, valve/state is tracking or idle
+    graph.node.create_subscription(
+        String, f"{ns}/valve/state", lambda m: states.append(
+            (time.monotonic(), m.data.split(":", 1)[0] in ("tracking", "idle"))), QOS_LATCHED)
+    applied_rx: list[tuple[float, Any]] = []
+    graph.node.create_subscription(FluidPressure, f"{ns}/valve/applied",
+                                   lambda m: applied_rx.append((time.monotonic(), m)), QOS_STREAM)
     graph.spin_for(2.5)
     topics = {t[len(ns) + 1:] for t in got}
     assert {"joint_states", "fake_hardware/true_state", "pressure_command", "valve/applied",
@@ -203,10 +217,20 @@ def test_messages_fit_their_types_absolute_pressures_and_no_effort(graph_env: An
     assert max(abs(u) for _, u in matched) > 5e3  # the controller did command dP
     for p1, u in matched:
         assert p1 == pytest.approx(AMBIENT_PA + P0_PA + u, abs=1e-6)
-    applied = [(t, m.fluid_pressure) for m in got[f"{ns}/valve/applied"]
+    applied = [(rx, t, m.fluid_pressure) for rx, m in applied_rx
                if (t := m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) in commands]
     assert len(applied) >= 100
-    assert all(p == pytest.approx(commands[t], abs=1e-6) for t, p in applied)
+    # a value other than the command only while the driver does not track (or within 50 ms of
+    # such a state change: two topics, no order across them)
+    def excused(rx: float) -> bool:
+        before = [tracking for t_rx, tracking in states if t_rx <= rx]
+        return (bool(before) and not before[-1]) or any(
+            not tracking and abs(rx - t_rx) < 0.05 for t_rx, tracking in states)
+
+    off = [(rx, p - commands[t]) for rx, t, p in applied
+           if p != pytest.approx(commands[t], abs=1e-6)]
+    assert all(excused(rx) for rx, _ in off), (off[:5], states)
+    assert len(off) <= 0.5 * len(applied), "the applied pressures are not the commands"
 
 
 def _set_parameter(node: Any, executor: Any, target: str, name: str, value: Any) -> Any:

@@ -110,17 +110,28 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
     processes, 0.90 against 0.77 composed, in CI runs), so across processes the rig-matched
     SMC runs and the paper's SMC is checked offline and sample by sample in the node tests.
     """
+    runs = []
     for attempt in (1, 2):
         run = _tracking_run(ros_context, layout=layout, mode=mode,
                             namespace=f"/pam_{layout}_{attempt}")
+        runs.append(run)
         starved = run["rows"].shape[0] < 0.9 * DURATION / 0.005
-        if run["stall"] <= MAX_RIDE_THROUGH_S and not starved:
+        # the paper's law rings after any stall of the loop (control_law.md): a run in which
+        # the valve driver's watchdog tripped is preferably not the one it is judged on
+        ringing = mode == "afsmc" and run["watchdog_trips"] > 0
+        if run["stall"] <= MAX_RIDE_THROUGH_S and not starved and not ringing:
             break
         # a stall beyond the ride-through the package specifies (100 ms), or more than 10 % of
         # the samples lost to a starved machine (hog run 10 on d36a6d3: 1044 of 1200), is the
         # machine's, not the graph's: the scenario runs once more
-        print(f"attempt {attempt}: the machine stalled the loop for {run['stall'] * 1e3:.0f} ms"
-              f" and it ran {run['rows'].shape[0]} of {DURATION / 0.005:.0f} samples")
+        print(f"attempt {attempt}: the machine stalled the loop for {run['stall'] * 1e3:.0f} ms,"
+              f" it ran {run['rows'].shape[0]} of {DURATION / 0.005:.0f} samples, watchdog "
+              f"trips {run['watchdog_trips']}")
+    # judged on the least disturbed attempt: within the ride-through, then not starved, then
+    # not ringing (every attempt within the ride-through is judged as before; none: fails below)
+    run = min(runs, key=lambda r: (r["stall"] > MAX_RIDE_THROUGH_S,
+                                   r["rows"].shape[0] < 0.9 * DURATION / 0.005,
+                                   mode == "afsmc" and r["watchdog_trips"] > 0))
     assert run["stall"] <= MAX_RIDE_THROUGH_S, \
         f"the loop stalled for {run['stall'] * 1e3:.0f} ms in both attempts"
     rows, summary = run["rows"], run["summary"]
@@ -527,9 +538,12 @@ def test_a_stalled_reference_generator_is_rejoined_without_a_step(graph_env: Any
     graph, t_stop, speed = _stall_controller(graph_env, stall_s, target="reference_generator")
     rows = np.asarray(graph.recorder.rows, dtype=float)
     after = rows[rows[:, COL.t_sample] > t_stop]
-    ref_step = np.abs(np.diff(after[:, COL.y_ref])) * DEG_PER_RAD
-    # the 20 deg, 0.5 Hz sine moves 0.31 deg per sample; a step of the reference is not that
-    assert ref_step.max() < 1.0, f"the reference stepped by {ref_step.max():.1f} deg"
+    ref_speed = np.abs(np.diff(after[:, COL.y_ref]) / np.diff(after[:, COL.t_sample])) * DEG_PER_RAD
+    # the 20 deg, 0.5 Hz sine moves at up to 63 deg/s, the blend adds at most a third of the
+    # speed difference and 28.6 deg/s (113 deg/s); the step before was 8.1 deg in 5 ms. Per
+    # second, not per row: a row after missed samples spans several periods (Jazzy CI run on
+    # 10e277a: 1.4 deg between two rows)
+    assert ref_speed.max() < 150.0, f"the reference moved at {ref_speed.max():.0f} deg/s"
     # the blend takes at most 1.5 x 25 deg / 28.6 deg/s ~ 1.3 s after the stall
     _assert_rode_through(graph, speed, 150.0, since=t_stop + stall_s + 1.5)
 

@@ -622,13 +622,19 @@ class ControlLoop:
         blend = self._blend_ns > 0 and (abs(d0) > 1e-9 or abs(dv) > 1e-9)
         self.controller.handover(y_past, 0.0 if blend else y_ref - y, [u0, u0])
         if blend:
-            self._blend_d0 = d0
-            self._blend_dv = dv
-            self._blend_t0 = t_ns
-            # the angle term of the blend peaks at 1.5x its mean speed
-            self._blend_len = max(self._blend_ns,
-                                  round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
+            self._start_blend(t_ns, d0, dv)
         return True
+
+    def _start_blend(self, t_ns: int, d0: float, dv: float) -> None:
+        """Start the reference blend at ``t_ns``: offset ``d0`` [deg], speed offset ``dv`` [deg/s].
+
+        It lasts at least ``reentry_blend``, longer for a far offset: the angle term of the
+        cubic peaks at 1.5x its mean speed, kept at ``reentry_speed``.
+        """
+        self._blend_d0 = d0
+        self._blend_dv = dv
+        self._blend_t0 = t_ns
+        self._blend_len = max(self._blend_ns, round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
 
     def _rejoin(self, tick: Tick, t_ns: int, y_now: float, y_next: float,
                 reentered: bool) -> None:
@@ -659,10 +665,7 @@ class ControlLoop:
         dv = v_p - (y_next - y_now) / period
         if abs(d0) < 1e-9 and abs(dv) < 1e-9:
             return
-        self._blend_d0 = d0
-        self._blend_dv = dv
-        self._blend_t0 = t_ns
-        self._blend_len = max(self._blend_ns, round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
+        self._start_blend(t_ns, d0, dv)
         self.counters["reference_rejoins"] += 1
         tick.fault = "reference_rejoined"
         tick.message = (f"reference covers the sample again after {stale_s:.3f} s held: "

@@ -73,6 +73,10 @@ MAX_RIDE_THROUGH_S = 0.2
 """Longest gap [s] of the controller's samples a tracking run is judged on: twice the
 100 ms stall the loop is specified to ride through (issue 12); a longer one is the machine's."""
 
+STALL_ATTEMPTS = 3
+"""Runs of a stall scenario before a run disturbed by something else than the injected stall
+fails the test (:func:`_stall_controller`)."""
+
 
 def _longest_gap(rows: np.ndarray) -> float:
     """Longest interval [s] between consecutive controller samples of ``rows``."""
@@ -413,9 +417,12 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     time of the stall and the peak joint speed [deg/s] after it (the fake rig's true speed).
 
     A run that something else stalled beyond the ride-through (see :func:`_uninjected_stall`)
-    is not the scenario: it is closed and run once more, as the tracking test does.
+    is not the scenario: it is closed and run again, up to :data:`STALL_ATTEMPTS` times. The
+    usual cause is this process's publisher held 1-2 s by Fast DDS's shared-memory health check
+    of the SIGSTOPped subscriber: in 5 runs of the starved-controller test on an idle machine
+    (2026-12-21) 4 of 8 attempts were blocked so, two runs in both of their two attempts.
     """
-    for attempt in (1, 2):
+    for attempt in range(1, STALL_ATTEMPTS + 1):
         graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
                           frequency=0.5, amplitude_deg=20.0, namespace=f"/pam_stall_{attempt}")
         graph.start()
@@ -441,9 +448,9 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
         other = _uninjected_stall(graph, t_stop + stall_s, time.time())
         if other is None:
             return graph, t_stop, float(_true_speed(graph, t_stop).max())
-        print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs once more")
+        print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs again")
         graph.close()
-    raise AssertionError(f"both attempts stalled beyond the injected stall: {other}")
+    raise AssertionError(f"all {STALL_ATTEMPTS} attempts stalled beyond the injected one: {other}")
 
 
 def _uninjected_stall(graph: Graph, since: float, t_end: float) -> str | None:

@@ -121,8 +121,10 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
         runs.append(run)
         starved = run["rows"].shape[0] < 0.9 * DURATION / 0.005
         # the paper's law rings after any stall of the loop (control_law.md): a run in which
-        # the valve driver's watchdog tripped is preferably not the one it is judged on
-        ringing = mode == "afsmc" and run["watchdog_trips"] > 0
+        # the valve driver's watchdog tripped, or more than 1 % of the samples were missed, is
+        # preferably not the one it is judged on (a run beside a busy loop on one core: 37
+        # missed, max |e| 4.4 deg, p95 1.04 deg against a 0.76 deg bound, no watchdog trip)
+        ringing = _ringing(mode, run)
         if run["stall"] <= MAX_RIDE_THROUGH_S and not starved and not ringing:
             break
         # a stall beyond the ride-through the package specifies (100 ms), or more than 10 % of
@@ -135,7 +137,7 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
     # not ringing (every attempt within the ride-through is judged as before; none: fails below)
     run = min(runs, key=lambda r: (r["stall"] > MAX_RIDE_THROUGH_S,
                                    r["rows"].shape[0] < 0.9 * DURATION / 0.005,
-                                   mode == "afsmc" and r["watchdog_trips"] > 0))
+                                   _ringing(mode, r)))
     assert run["stall"] <= MAX_RIDE_THROUGH_S, \
         f"the loop stalled for {run['stall'] * 1e3:.0f} ms in both attempts"
     rows, summary = run["rows"], run["summary"]
@@ -151,6 +153,20 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
         f"{metrics.missed_samples(rows[:, COL.t_sample], 0.005)}")
     # commands flow: a loaded machine may make a few late enough to be rejected as stale
     assert run["accepted"] >= 0.95 * rows.shape[0]
+
+
+def _ringing(mode: str, run: dict[str, Any]) -> bool:
+    """Whether a run of the paper's AFSMC saw a stall it rings after by design (control_law.md).
+
+    The valve driver's watchdog tripped, or more than 1 % of the samples were missed.
+    """
+    if mode != "afsmc":
+        return False
+    rows = run["rows"]
+    if rows.ndim != 2 or rows.shape[0] < 2:
+        return True
+    missed = metrics.missed_samples(rows[:, COL.t_sample], 0.005)
+    return run["watchdog_trips"] > 0 or missed > 0.01 * DURATION / 0.005
 
 
 def _tracking_run(ros_context: Any, **kw: Any) -> dict[str, Any]:
@@ -459,11 +475,16 @@ def _uninjected_stall(graph: Graph, since: float, t_end: float) -> str | None:
     Beyond :data:`MAX_RIDE_THROUGH_S`: a single executor step of this process (its drivers and
     fake rig frozen: on this VM a publish held by Fast DDS's shared-memory transport for 1-2 s
     while the SIGSTOPped subscriber cannot answer the port's health check), or a gap in the
-    controller's state stream reaching this process, or that stream ending early.
+    controller's state stream reaching this process, or that stream ending early (or never
+    reaching it).
     """
     if graph.longest_step_s > MAX_RIDE_THROUGH_S:
         return f"this process blocked {graph.longest_step_s * 1e3:.0f} ms in one executor step"
     rows = np.asarray(graph.recorder.rows, dtype=float)
+    if rows.ndim != 2 or rows.shape[0] == 0:
+        # seen once under load, in the attempt after one this process was blocked 5.3 s in
+        alive = {name: child.poll() is None for name, child in graph.children.items()}
+        return f"no state row reached this process at all (child processes alive: {alive})"
     t = rows[:, COL.t_sample]
     t = np.append(t[t > since], t_end)
     gap = float(np.max(np.diff(t))) if t.size > 1 else float("inf")

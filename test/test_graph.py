@@ -121,7 +121,7 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
         run = _tracking_run(ros_context, layout=layout, mode=mode,
                             namespace=f"/pam_{layout}_{attempt}")
         runs.append(run)
-        starved = run["rows"].shape[0] < 0.9 * DURATION / 0.005
+        starved = _starved(run)
         # the paper's law rings after any stall of the loop (control_law.md): a run in which
         # the valve driver's watchdog tripped, or more than 1 % of the samples were missed, is
         # preferably not the one it is judged on (a run beside a busy loop on one core: 37
@@ -138,12 +138,12 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
     # judged on the least disturbed attempt: within the ride-through, then not starved, then
     # not ringing (every attempt within the ride-through is judged as before; none: fails below)
     run = min(runs, key=lambda r: (r["stall"] > MAX_RIDE_THROUGH_S,
-                                   r["rows"].shape[0] < 0.9 * DURATION / 0.005,
+                                   _starved(r),
                                    _ringing(mode, r), _missed(r)))
     assert run["stall"] <= MAX_RIDE_THROUGH_S, \
         f"the loop stalled for {run['stall'] * 1e3:.0f} ms in every attempt"
     rows, summary = run["rows"], run["summary"]
-    assert rows.shape[0] >= 0.9 * DURATION / 0.005, "no attempt ran at ~200 Hz"
+    assert not _starved(run), "no attempt ran at ~200 Hz"
     assert np.all(np.isfinite(rows[:, :COL.mode])) and np.all(rows[:, COL.mode] >= 0), \
         "protective stop"
     bound = 2.0 * _offline_p95(mode, run["median_latency"], DURATION) + 0.3
@@ -155,6 +155,11 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
         f"{metrics.missed_samples(rows[:, COL.t_sample], 0.005)}")
     # commands flow: a loaded machine may make a few late enough to be rejected as stale
     assert run["accepted"] >= 0.95 * rows.shape[0]
+
+
+def _starved(run: dict[str, Any]) -> bool:
+    """Whether a tracking run got fewer than 90 % of its samples (a starved machine)."""
+    return run["rows"].shape[0] < 0.9 * DURATION / 0.005
 
 
 def _ringing(mode: str, run: dict[str, Any]) -> bool:

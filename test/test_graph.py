@@ -136,7 +136,7 @@ def test_graph_tracks_a_sine_within_the_offline_bound(ros_context: Any, layout: 
               f" it ran {run['rows'].shape[0]} of {DURATION / 0.005:.0f} samples (missed "
               f"{_missed(run):.0f}), watchdog trips {run['watchdog_trips']}")
     # judged on the least disturbed attempt: within the ride-through, then not starved, then
-    # not ringing (every attempt within the ride-through is judged as before; none: fails below)
+    # not ringing, then the fewest missed samples (none within the ride-through: fails below)
     run = min(runs, key=lambda r: (r["stall"] > MAX_RIDE_THROUGH_S,
                                    _starved(r),
                                    _ringing(mode, r), _missed(r)))

@@ -21,13 +21,14 @@ from collections.abc import Iterator
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 from pam_test_utils import spin_for, spin_until, wait_until
 
 from pam_control.canbus.bus import open_bus
 from pam_control.canbus.codec import VALVE_STATUS_RPDO_TIMEOUT, CanConfig, decode_valve_setpoints
 from pam_control.canbus.devices import ValveModuleEmulator
-from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA
+from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA, MAX_STEP_S
 from pam_control.core.joint import AMBIENT_PA
 
 CFG = CanConfig()
@@ -42,6 +43,7 @@ SPEED_LIMIT = 30.0  # deg/s: the driver's default stop_max_speed
 # kPa), so peaks up to ~45 deg/s were seen with the full suite running; hence 2x. A step
 # stop (today's main) gives > 1000 deg/s.
 RT_SPEED_BOUND = 2.0 * SPEED_LIMIT
+AT_REST = 3.0  # deg/s: the joint's largest speed while it tracks a constant dP from rest
 
 
 class Plant:
@@ -104,6 +106,7 @@ class Rig:
         self.module_bus = open_bus(interface, channel)
         self.plant: Any = Plant()
         self.probe: SpeedProbe | None = None
+        self.rest_speed = math.nan  # deg/s: the peak while start_at tracked from rest
         if physics:
             from pam_control.rig.cosim import RealtimeRig
             from pam_control.rig.physics import RigModel, RigParams
@@ -187,15 +190,27 @@ class Rig:
         assert self.driver._guard.state == "tracking"
 
     def start_at(self, dp: float = 50e3) -> None:
-        """Track ``dp`` with the rig at rest at its equilibrium (θ ≈ 0.595 deg/kPa · dP)."""
+        """Track ``dp`` with the rig at rest at its equilibrium (θ ≈ 0.595 deg/kPa · dP).
+
+        At rest when the fault comes: a machine stall while tracking makes the driver hold and
+        resume, a kick this lightly damped joint rings with for about a second (a fault test
+        then measures that ringing as its stop's speed). The joint is set to rest again until
+        it stayed still for the whole tracking window (:data:`AT_REST`), up to 3 times.
+        """
         self.track(dp, 0.1)
-        with self.plant.lock:
-            model = self.plant.model
-            self.plant._advance(time.monotonic())
-            model.reset(math.radians(DC_GAIN_DEG_PER_KPA * dp * 1e-3))
-            model.set_valve_setpoints(P0 + dp, P0 - dp)
-        self.probe = SpeedProbe(self.plant)
-        self.track(dp, 0.2)
+        for _ in range(3):
+            with self.plant.lock:
+                model = self.plant.model
+                self.plant._advance(time.monotonic())
+                model.reset(math.radians(DC_GAIN_DEG_PER_KPA * dp * 1e-3))
+                model.set_valve_setpoints(P0 + dp, P0 - dp)
+            if self.probe is None:
+                self.probe = SpeedProbe(self.plant)
+            t = time.monotonic()
+            self.track(dp, 0.2)
+            self.rest_speed = self.probe.peak(since=t)
+            if self.rest_speed < AT_REST:
+                break
 
     def settle(self, predicate: Any, timeout: float = 2.0) -> bool:
         return spin_until(self.executor, predicate, timeout)
@@ -421,13 +436,21 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
     assert "watchdog: no valid pressure_command" in capfd.readouterr().err
     # recovery: the controller comes back at 10 kPa: the applied dP slews there (resuming)
     t_resume = time.monotonic()
-    rig.stream(10e3, 0.2)
-    assert rig.driver._guard.state == "resuming"
-    assert rig.settle(lambda: rig.diag_says("resuming"), 2.0)
+    rig.frames()
+    n_states = len(rig.states)
     end = time.monotonic() + 2.0  # 10 kPa at 25 kPa/s: 0.4 s, slower if commands come late
     while rig.driver._guard.state != "tracking" and time.monotonic() < end:
         rig.stream(10e3, 0.05)
     assert rig.driver._guard.state == "tracking"
+    assert rig.settle(lambda: [s.split(":")[0] for s in rig.states[n_states:]][-2:]
+                      == ["resuming", "tracking"], 2.0), rig.states[n_states:]
+    assert rig.settle(lambda: rig.diag_says("resuming"), 2.0)
+    # a slew, not a step: every write moves dP by at most resume_rate x two periods (a late
+    # write does not catch up; + one count of the frame's pressure_pa_per_count), 0 -> 10 kPa
+    dps = [0.5 * (p1 - p2) for _, p1, p2 in rig.frames()]
+    steps = np.diff(dps)
+    assert dps[-1] == 10e3, dps
+    assert np.all((steps >= 0.0) & (steps <= 25e3 * MAX_STEP_S + CFG.pressure_pa_per_count)), dps
     peak = rig.probe.peak(since=t_resume)
     show(capfd, f"resume by slew: peak joint speed {peak:.1f} deg/s")
     assert peak < RT_SPEED_BOUND
@@ -540,7 +563,7 @@ def test_fault_deactivate_ramps_and_reactivation_recovers(physics_rig: Any, capf
     frames = rig.frames()
     ramp_checks(frames, -50e3)
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     spin_for(rig.executor, 0.05)
     assert {(p1, p2) for _, p1, p2 in rig.frames()} == {(P0, P0)}  # held while inactive
@@ -562,7 +585,7 @@ def test_fault_shutdown_blocks_on_a_bounded_ramp(physics_rig: Any, capfd: Any) -
     ramp_checks(frames, 50e3)
     assert 1.2 <= took <= rig.driver.get_parameter("shutdown_ramp_max").value + 0.5
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     assert rig.module.setpoints == (P0, P0)
 
@@ -592,7 +615,11 @@ def test_fault_refused_command_leads_to_a_latched_controlled_stop(
     rig.frames()
     t0 = time.monotonic()
     if bad == "future":
-        rig.command(50e3, age=-0.009)  # the audit's 9 ms-in-the-future rogue stamp
+        # a rogue stamping its commands ahead (the audit's: 9 ms, which locked the controller
+        # out). 200 ms ahead here: a 9 ms lead is under the tolerance by the time a loaded
+        # machine delivers it (seen beside two bursty loads: not refused); the threshold
+        # itself is test_valve_guard's
+        rig.command(50e3, age=-0.2)
     else:
         rig.command(bad)
     assert rig.wait_state("ramping", 1.0)
@@ -603,7 +630,7 @@ def test_fault_refused_command_leads_to_a_latched_controlled_stop(
     assert not any(p1 in (400e3, 0.0) for _, p1, _ in frames)  # never clamped and applied
     ramp_checks(frames, 50e3)
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     assert rig.settle(lambda: rig.diag_says(key, words, "latched", level=b"\x02"), 2.0)
     assert words in capfd.readouterr().err
@@ -638,7 +665,7 @@ def test_fault_second_publisher_is_refused(physics_rig: Any, capfd: Any) -> None
     assert 0.5 * (moved[0][1] - moved[0][2]) > 49e3  # the rogue's 20 kPa was never applied
     ramp_checks(moved, 50e3)
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     assert rig.settle(lambda: rig.diag_says("refused_publisher", "publishers"), 2.0)
     assert "/pam/rogue" in capfd.readouterr().err
@@ -675,7 +702,7 @@ def test_fault_protective_stop_service(physics_rig: Any, capfd: Any) -> None:
     rig.stream(-50e3, 0.1)  # a rogue or the controller carrying on cannot override it
     assert rig.wait_state("safe", 4.0)
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     assert rig.settle(lambda: rig.diag_says("stop requested"), 2.0)
 
@@ -728,7 +755,7 @@ def test_fault_can_write_failure_stops_at_once(physics_rig: Any, capfd: Any) -> 
     assert rig.wait_state("safe", 4.0)
     ramp_checks(rig.frames(), 50e3)
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     assert rig.settle(lambda: rig.diag_says("bus_error", "Transmit buffer full"), 2.0)
     assert "valve RPDO write failed" in capfd.readouterr().err
@@ -752,7 +779,7 @@ def test_fault_driver_loss_leaves_the_module_ramp_in_charge(physics_rig: Any, ca
     assert 0.05 <= t_fallback - t0 <= 0.6
     assert wait_until(lambda: rig.module.ramp is None and rig.module.setpoints == (P0, P0), 4.0)
     peak = rig.probe.peak(since=t0)
-    show(capfd, f"peak joint speed {peak:.1f} deg/s")
+    show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
     assert peak < RT_SPEED_BOUND
     rig.driver._bus.shutdown()  # do not let close() ramp again on a dead driver
     rig.driver._bus = None

@@ -27,13 +27,32 @@ TABLE1 = {"a1": (-1.9345, 9.2e-3), "a2": (0.9765, 12.8e-3), "b1": (0.0126, 1.3e-
           "b2": (0.0124, 4.9e-3)}
 
 
+IRREGULAR = "the sampling was not regular"
+"""The analysis' reason for an experiment with > 5 % of the samples missing (a starved machine)."""
+
+
 def _run_identify(processes: Any, tmp_path: Path, preset: str) -> tuple[int, dict[str, Any]]:
+    """Run ``identify``; once more if the machine starved the first run of its samples.
+
+    An experiment with more than 5 % of its samples missing is rightly rejected by the tool
+    (test_identify covers that verdict); here it is the machine's, not the rig's: in a
+    fresh-clone CI beside a pinned hog 591 and 649 of 4000 were missing in two of the three
+    runs, 10-21 in four runs of the same test alone beside the same hog.
+    """
+    code, result = _run_identify_once(processes, tmp_path / "1", preset)
+    if code != 0 and any(IRREGULAR in p for p in result.get("problems") or []):
+        print(f"identify --preset {preset}: {result['problems']}: once more", file=sys.stderr)
+        code, result = _run_identify_once(processes, tmp_path / "2", preset)
+    return code, result
+
+
+def _run_identify_once(processes: Any, tmp_path: Path, preset: str) -> tuple[int, dict[str, Any]]:
     out = tmp_path / preset
     started = time.monotonic()
     child = processes.start("pam_control.launcher.identify", [
         "--preset", preset, "--namespace", f"/ident_{preset}", "--ros-args",
         "-p", f"experiment.duration:={EXCITATION_S}", "-p", f"output.dir:={out}"],
-        name=f"identify-{preset}")
+        name=f"identify-{preset}-{tmp_path.name}")
     try:
         code = child.popen.wait(timeout=EXCITATION_S + 90.0)
     except Exception:  # noqa: BLE001 - report the child's output on a hang

@@ -10,7 +10,13 @@ import pytest
 from pam_control.core.delay_comp import lag_filter, tustin_lag
 from pam_control.identify.cli import parse_args
 from pam_control.identify.params import IDENTIFY_PARAMS, cross_check, offline_parameters
-from pam_control.identify.session import SAMPLE_GAP_LIMIT, Session, applied_commands
+from pam_control.identify.session import (
+    SAMPLE_GAP_LIMIT,
+    WATCHDOG_HOLD_S,
+    WATCHDOG_S,
+    Session,
+    applied_commands,
+)
 
 DEFAULTS = {s.name: s.default for s in IDENTIFY_PARAMS}
 NS = 1_000_000_000
@@ -88,7 +94,23 @@ def test_applied_commands_follow_the_driver_and_its_watchdog() -> None:
     applied = {0: 1.0, 5_000_000: 2.0, 10_000_000: 2.5}  # the third one clamped
     got = applied_commands(t, u, 0, applied, T)
     assert got[:3] == [1.0, 2.0, 2.5]
-    assert got[3:6] == [2.5, 2.5, 2.5] and got[6:] == [0.0, 0.0]  # 4 misses = 20 ms: safe
+    # no command since 10 ms: the driver's watchdog (20 ms) holds the applied command
+    assert got[3:] == [2.5] * 5
+
+
+def test_applied_commands_hold_then_ramp_like_the_driver() -> None:
+    """Unanswered samples: held through watchdog + hold (120 ms), then the stop ramp to 0."""
+    from pam_control.canbus.ramp import stop_rate
+
+    n = 200
+    t = [k * T for k in range(n)]
+    got = np.array(applied_commands(t, [5.0] * n, 0, {0: 5.0}, T))
+    hold = round((WATCHDOG_S + WATCHDOG_HOLD_S) / T)  # 24 samples
+    assert np.all(got[:hold + 1] == 5.0) and got[hold + 1] < 5.0
+    steps = np.diff(got[hold:])
+    rate = stop_rate(30.0) * 1e-3  # kPa/s at the driver's default stop_max_speed
+    assert np.all(steps <= 0.0) and np.all(-steps <= rate * T + 1e-12)
+    assert got[-1] == 0.0  # 5 kPa at ~40 kPa/s + 0.15 s of blend: done within 1 s
 
 
 def test_lag_filter_is_the_predictor_recursion() -> None:

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.canbus.ramp import SCURVE_MARGIN, ramp_distance, stop_rate
+from pam_control.canbus.valve_params import VALVE_DRIVER_PARAMS
 from pam_control.core.joint import command_pressure, delta_pressure, pressure_joint
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
 from pam_control.identify.analysis import IdentificationResult, identify, make_dataset
@@ -30,7 +32,7 @@ from pam_control.identify.design import ABORTED, EXCITE, SETTLE, Experiment
 from pam_control.identify.params import analysis_config, experiment_config
 from pam_control.identify.report import finish
 
-__all__ = ["SAMPLE_GAP_LIMIT", "Session", "WATCHDOG_S", "applied_commands"]
+__all__ = ["SAMPLE_GAP_LIMIT", "Session", "WATCHDOG_HOLD_S", "WATCHDOG_S", "applied_commands"]
 
 SAMPLE_GAP_LIMIT = 1.0
 """No joint_states for this long [s] while running ends the experiment.
@@ -38,8 +40,15 @@ SAMPLE_GAP_LIMIT = 1.0
 Shorter stalls end in a restart of the excitation when the samples come back
 (:class:`~pam_control.identify.design.Experiment`); meanwhile nothing is commanded and the
 valve driver's watchdog holds, then ramps to, the safe state."""
-WATCHDOG_S = 0.02
-"""The valve driver's command watchdog [s]: after it, its safe state ΔP = 0 is in effect."""
+_DRIVER = {spec.name: spec.default for spec in VALVE_DRIVER_PARAMS}
+WATCHDOG_S = _DRIVER["command_timeout"]
+"""The valve driver's command watchdog [s] (its default ``command_timeout``): after it, the
+driver holds the applied command for :data:`WATCHDOG_HOLD_S`, then ramps ΔP to 0."""
+WATCHDOG_HOLD_S = _DRIVER["watchdog_hold"]
+"""How long [s] the valve driver holds after its watchdog (its default ``watchdog_hold``)."""
+_STOP_RATE_KPA_S = stop_rate(_DRIVER["stop_max_speed"], _DRIVER["stop_dc_gain"],
+                             SCURVE_MARGIN) * KPA_PER_PA
+_STOP_BLEND_S = _DRIVER["stop_blend_time"]
 MIN_ANALYSED_SAMPLES = 50
 """Fewest excitation samples worth analysing."""
 PENDING_PRESSURES = 64
@@ -48,29 +57,36 @@ PENDING_PRESSURES = 64
 
 def applied_commands(t: Sequence[float], u: Sequence[float], t0_ns: int,
                      applied: Mapping[int, float], dt: float) -> list[float]:
-    """Return the ΔP [kPa] in effect after each sample, from what the valve driver wrote.
+    r"""Return the ΔP [kPa] in effect after each sample, from what the valve driver wrote.
 
     A command the driver accepted is reported on ``valve/applied`` with its sample's stamp.
-    One it rejected (stale after a stall of the machine) left the previous setpoint in
-    effect; after the driver's watchdog (4 samples without a command, :data:`WATCHDOG_S`)
-    its safe state ΔP = 0. Without any report at all (no ``valve/applied`` on the graph)
-    the sent commands are returned unchanged.
+    One it rejected (stale after a stall of the machine) left the previous setpoint
+    :math:`u_h` in effect. ``k`` samples after the last accepted one (:math:`t = k\,dt`) the
+    driver, with its default parameters, holds :math:`u_h` through its watchdog
+    (:data:`WATCHDOG_S`) and hold (:data:`WATCHDOG_HOLD_S`), then ramps to ΔP = 0 along its
+    stop S-curve: :math:`u_h - \mathrm{sign}(u_h)\,s(t - t_w)` with :math:`t_w` = watchdog +
+    hold and :math:`s` = :func:`~pam_control.canbus.ramp.ramp_distance` at its stop rate and
+    blend [kPa]. Without any report at all (no ``valve/applied`` on the graph) the sent
+    commands are returned unchanged.
     """
     if not applied:
         return list(u)
     out: list[float] = []
-    last, missing = 0.0, 0
+    held, last, missing = 0.0, 0.0, 0
+    t_ramp = WATCHDOG_S + WATCHDOG_HOLD_S
     for ti, ui in zip(t, u, strict=True):
         key = t0_ns + int(round(ti * 1e9))
         value = applied.get(key)
         if value is None:  # allow a 1 us rounding of the float time
             value = applied.get(key + 1, applied.get(key - 1))
         if value is not None:
-            last, missing = (ui if abs(value - ui) < 1e-6 else value), 0  # value: clamped
+            held = last = ui if abs(value - ui) < 1e-6 else value  # value: clamped
+            missing = 0
         else:
             missing += 1
-            if missing * dt >= WATCHDOG_S - 1e-9:
-                last = 0.0
+            if missing * dt > t_ramp + 1e-9:
+                last = held - math.copysign(ramp_distance(
+                    abs(held), _STOP_RATE_KPA_S, _STOP_BLEND_S, missing * dt - t_ramp), held)
         out.append(last)
     return out
 

@@ -159,7 +159,7 @@ def test_fake_rig_and_drivers_in_separate_processes(ros_context, processes, chan
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import FluidPressure, JointState
 
-    from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM
+    from pam_control.nodes.qos import QOS_STREAM
 
     site = _entry_point_path(tmp_path)
     env = {"PYTHONPATH": f"{REPO}{os.pathsep}{site}", "PAM_CAN_DIR": os.environ["PAM_CAN_DIR"]}
@@ -176,7 +176,9 @@ def test_fake_rig_and_drivers_in_separate_processes(ros_context, processes, chan
     executor.add_node(node)
     samples: list = []
     pressures: list = []
-    node.create_subscription(JointState, "joint_states", samples.append, QOS_CONTROL)
+    # a queue of 10: every sample, not the newest one when this executor comes (beside a hog
+    # the depth-1 control QoS left a median 7.4 ms between the samples received here)
+    node.create_subscription(JointState, "joint_states", samples.append, QOS_STREAM)
     node.create_subscription(FluidPressure, "valve/muscle_1/pressure", pressures.append,
                              QOS_STREAM)
     try:

@@ -10,6 +10,7 @@ from pam_control.canbus.valve_guard import (
     HOLD,
     IDLE,
     RAMPING,
+    RESUMING,
     SAFE,
     TRACKING,
     GuardConfig,
@@ -216,3 +217,27 @@ def test_commands_after_a_fallback_resume_by_the_slew_from_the_modules_output() 
     g.written(v.write, 1.305)
     v = g.command(50e3, int(1.31e9), int(1.31e9), 1.31)
     assert 0.5 * (v.write[0] - v.write[1]) == pytest.approx(45e3 + 25e3 * 0.005)  # slew step
+
+
+def test_a_watchdog_hold_within_a_resume_slew_keeps_slewing() -> None:
+    """A stall mid-resume (watchdog → hold) must not let the next command step to the target.
+
+    Found by a hog run (dcdb93f): the resume from 0 to 10 kPa reached 0.8 kPa, the watchdog
+    held, and the next command was taken at once: a 9.2 kPa step in one write (~200 deg/s of
+    kick at 22.5 deg/s per kPa). The hold now remembers the slew it interrupted.
+    """
+    g = tracking_guard()
+    g.watchdog(2.0, "watchdog")
+    run(g, 2.0, 4.0)
+    assert g.state == SAFE
+    v = g.command(10e3, 4000 * MS, 4000 * MS, 4.0)  # the controller is back, far away
+    g.written(v.write)
+    v = g.command(10e3, 4005 * MS, 4005 * MS, 4.005)
+    g.written(v.write)
+    assert g.state == RESUMING and 0.0 < g.applied_dp < 1e3
+    assert g.watchdog(4.03, "watchdog") and g.state == HOLD  # a stall mid-slew
+    before = g.applied_dp
+    v = g.command(10e3, 4040 * MS, 4040 * MS, 4.04)
+    assert v.write is not None and g.state == RESUMING
+    g.written(v.write)
+    assert g.applied_dp - before <= CFG.resume_rate * 0.01 + 1e-9  # one slew step, not 9 kPa

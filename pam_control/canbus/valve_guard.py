@@ -107,6 +107,7 @@ class ValveGuard:
         self.stop_reason: str | None = None
         self.ramp: PressureRamp | None = None
         self.hold_until = math.inf
+        self._hold_in_slew = False
         self.last_stamp_ns = 0
         self._t_write = -math.inf
         self.t_applied = -math.inf
@@ -225,8 +226,9 @@ class ValveGuard:
         Order: latched → ignored; non-finite or outside the limits → refused (latched stop);
         stamped more than ``max_lead_ns`` in the future → refused; older than ``max_age_ns`` or
         than the last accepted stamp → rejected (dropped; the watchdog handles silence); in
-        ramping/safe after an unlatched stop, further than ``resume_tolerance`` from the applied
-        ΔP → rejected (not bumpless); else accepted (→ tracking).
+        ramping/safe after an unlatched stop, or in a watchdog hold that interrupted such a
+        resume, further than ``resume_tolerance`` from the applied ΔP → slewed there at
+        ``resume_rate`` (resuming); else accepted (→ tracking).
         """
         cfg = self.cfg
         if self.latched is not None:
@@ -252,7 +254,8 @@ class ValveGuard:
                 f"not resuming from {self.state} with safe_state vent (a step of both "
                 "pressures): deactivate and activate"))
         gap = dp - self.applied_dp
-        if self.state in (RAMPING, SAFE) and abs(gap) > cfg.resume_tolerance:
+        slew = self.state in (RAMPING, SAFE) or (self.state == HOLD and self._hold_in_slew)
+        if slew and abs(gap) > cfg.resume_tolerance:
             self.state, self.stop_reason, self.ramp = RESUMING, (
                 f"resuming: slewing {self.applied_dp * 1e-3:.2f} kPa -> the commands at "
                 f"{cfg.resume_rate * 1e-3:.0f} kPa/s"), None
@@ -284,6 +287,7 @@ class ValveGuard:
         """No command for the timeout: hold the applied pair for ``hold_s`` (True if entered)."""
         if self.state not in (TRACKING, RESUMING):
             return False
+        self._hold_in_slew = self.state == RESUMING  # the slew it interrupts goes on after it
         self.state, self.stop_reason = HOLD, reason
         self.hold_until = now + self.cfg.hold_s
         return True

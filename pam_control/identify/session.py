@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.canbus.ramp import SCURVE_MARGIN, ramp_distance, stop_rate
-from pam_control.canbus.valve_params import VALVE_DRIVER_PARAMS
+from pam_control.canbus.ramp import ramp_distance
+from pam_control.canbus.valve_params import VALVE_DRIVER_PARAMS, guard_config
 from pam_control.core.joint import command_pressure, delta_pressure, pressure_joint
 from pam_control.core.units import DEG_PER_RAD, KPA_PER_PA, PA_PER_KPA
 from pam_control.identify.analysis import IdentificationResult, identify, make_dataset
@@ -44,11 +44,11 @@ _DRIVER = {spec.name: spec.default for spec in VALVE_DRIVER_PARAMS}
 WATCHDOG_S = _DRIVER["command_timeout"]
 """The valve driver's command watchdog [s] (its default ``command_timeout``): after it, the
 driver holds the applied command for :data:`WATCHDOG_HOLD_S`, then ramps ΔP to 0."""
-WATCHDOG_HOLD_S = _DRIVER["watchdog_hold"]
+_GUARD = guard_config(_DRIVER)  # the driver's own stop settings, as it builds them
+WATCHDOG_HOLD_S = _GUARD.hold_s
 """How long [s] the valve driver holds after its watchdog (its default ``watchdog_hold``)."""
-_STOP_RATE_KPA_S = stop_rate(_DRIVER["stop_max_speed"], _DRIVER["stop_dc_gain"],
-                             SCURVE_MARGIN) * KPA_PER_PA
-_STOP_BLEND_S = _DRIVER["stop_blend_time"]
+_STOP_RATE_KPA_S = _GUARD.stop_rate * KPA_PER_PA
+_STOP_BLEND_S = _GUARD.stop_blend
 MIN_ANALYSED_SAMPLES = 50
 """Fewest excitation samples worth analysing."""
 PENDING_PRESSURES = 64

@@ -27,7 +27,7 @@ from pam_test_utils import spin_for, spin_until, wait_until
 
 from pam_control.canbus.bus import open_bus
 from pam_control.canbus.codec import VALVE_STATUS_RPDO_TIMEOUT, CanConfig, decode_valve_setpoints
-from pam_control.canbus.devices import ValveModuleEmulator
+from pam_control.canbus.devices import FALLBACK_RAMP_PA_S, ValveModuleEmulator
 from pam_control.canbus.ramp import DC_GAIN_DEG_PER_KPA, MAX_STEP_S
 from pam_control.core.joint import AMBIENT_PA
 
@@ -255,6 +255,29 @@ def ramp_checks(frames: list[tuple[float, float, float]], start: float) -> float
     assert all(sign * b <= sign * a + 1.0 for a, b in zip(dps, dps[1:], strict=False))
     assert sign * max(dps, key=lambda d: sign * d) <= abs(start) + 1.0
     return next(t for (t, _, _), d in zip(frames, dps, strict=True) if d == 0.0)
+
+
+WRITE_STEP_PA = 100e3 * MAX_STEP_S
+"""Largest dP change of one write of a driver ramp: its S-curve stays below 100 kPa/s (2.5x the
+default stop rate of 40.3 kPa/s), over at most ``MAX_STEP_S`` per write."""
+
+
+def assert_ramps_down(frames: list[tuple[float, float, float]], t_from: float,
+                      dp_from: float) -> None:
+    """Check no write drops dP faster than a ramp can: one driver write or the module's fallback.
+
+    From ``dp_from`` [Pa] written at ``t_from`` (``time.time()``), each frame's dP may fall by
+    at most :data:`WRITE_STEP_PA` or the module's fallback ramp over the time since the last
+    frame (``FALLBACK_RAMP_PA_S`` x dt), plus one count of the frame: a command applied as a
+    step (a rogue's value, a jump to the safe state) falls further.
+    """
+    t_prev, d_prev = t_from, dp_from
+    for t, p1, p2 in frames:
+        d = 0.5 * (p1 - p2)
+        allowed = max(WRITE_STEP_PA, FALLBACK_RAMP_PA_S * (t - t_prev)) + CFG.pressure_pa_per_count
+        assert d_prev - d <= allowed, (f"dP fell {d_prev - d:.0f} Pa in {t - t_prev:.3f} s "
+                                       f"(at most {allowed:.0f} Pa for a ramp)")
+        t_prev, d_prev = t, d
 
 
 @pytest.fixture(params=["inproc", "virtual"])
@@ -665,8 +688,12 @@ def test_fault_second_publisher_is_refused(physics_rig: Any, capfd: Any) -> None
     assert rig.wait_state("safe", 4.0)
     assert time.monotonic() - t0 < 4.0
     frames = rig.frames()
-    moved = [f for f in frames if (f[1], f[2]) != (250e3, 150e3)]
-    assert 0.5 * (moved[0][1] - moved[0][2]) > 49e3  # the rogue's 20 kPa was never applied
+    first = next(i for i, f in enumerate(frames) if (f[1], f[2]) != (250e3, 150e3))
+    moved = frames[first:]
+    # the rogue's 20 kPa was never applied: from the last 50 kPa write on, dP only ramps down
+    # (a stall beyond the module's deadline lets its own fallback ramp move it first)
+    anchor = frames[first - 1][0] if first else time.time() - (time.monotonic() - t0)
+    assert_ramps_down(moved, anchor, 50e3)
     ramp_checks(moved, 50e3)
     peak = rig.probe.peak(since=t0)
     show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")

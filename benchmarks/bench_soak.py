@@ -18,6 +18,8 @@ flat memory) and writes it as JSON.
 
 Usage: ``./run.sh bench soak [--duration 1800] [--every 10] [--mode rh_afsmc]
 [--json out/bench_soak.json]`` (run it alone: a second benchmark shares the two cores).
+Ctrl-C (or SIGTERM) ends it early: the valves go to their safe state and what was measured
+so far is reported and written, marked ``interrupted`` (exit code 130).
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def soak(args: argparse.Namespace) -> dict:
     executor = make_executor("events", context)
     graph = None
     samples: list[dict] = []
+    interrupted = False
     try:
         graph = Graph(cfg, context, executor)
         graph.start(max_rows=WINDOW_ROWS)
@@ -84,7 +87,11 @@ def soak(args: argparse.Namespace) -> dict:
         dumped = 0
         while context.ok() and time.monotonic() - t0 < args.duration:
             next_t += args.every
-            graph.spin_for(max(0.0, next_t - time.monotonic()))
+            try:
+                graph.spin_for(max(0.0, next_t - time.monotonic()))
+            except KeyboardInterrupt:  # Ctrl-C / SIGTERM: report what was measured so far
+                interrupted = True
+                break
             loop = controller.counters
             samples.append({
                 "t_s": round(time.monotonic() - t0, 2), "rss_mb": round(rss_mb(), 2),
@@ -100,7 +107,8 @@ def soak(args: argparse.Namespace) -> dict:
                 print(f"  t={s['t_s']:7.1f} s  rss={s['rss_mb']:7.1f} MB  "
                       f"rmse={s['rmse_deg']:.3f} deg  stops={s['protective_stops']}  "
                       f"holds={s['holds']}  watchdog={s['valve_watchdog_trips']}", flush=True)
-        call_trigger(graph.node, executor, "reference_generator/stop", timeout=1.0)
+        if not interrupted:
+            call_trigger(graph.node, executor, "reference_generator/stop", timeout=1.0)
     finally:
         if graph is not None:
             graph.close()
@@ -108,7 +116,8 @@ def soak(args: argparse.Namespace) -> dict:
         rclpy.try_shutdown(context=context)
     return {"config": {"duration_s": args.duration, "mode": args.mode, "preset": args.preset,
                        "layout": "composed", "every_s": args.every, "warm_up_s": args.warm_up},
-            "samples": samples, "summary": summarize(samples, args.warm_up)}
+            "interrupted": interrupted, "samples": samples,
+            "summary": summarize(samples, args.warm_up)}
 
 
 def _dump_stop(graph, controller, json_path: Path, n: int) -> None:
@@ -169,25 +178,32 @@ def main() -> int:
     if not s:
         print("bench soak: no samples", file=sys.stderr)
         return 1
+    cut = (f" (interrupted: {args.duration:.0f} s asked; the valves were set to their safe "
+           "state)") if result["interrupted"] else ""
     print(f"\nsoak: composed layout, {args.mode}, preset {args.preset}, mixed sine 0.5 Hz, "
-          f"{s['duration_s']:.0f} s")
+          f"{s['duration_s']:.0f} s{cut}")
     print(f"  protective stops   {s['protective_stops']}   (target 0)")
     print(f"  holds              {s['holds']}   watchdog trips {s['valve_watchdog_trips']}   "
           f"valve stops {s['valve_stops']}   refused {s['valve_refused']}   "
           f"stale {s['valve_rejected_stale']}")
     print(f"  missed samples     {s['missed_samples']} of {s['samples']}   "
           f"resyncs {s['resyncs']}   implausible {s['implausible']}")
-    print(f"  RMSE per {args.every:.0f} s window [deg]  min {s['rmse_deg_min']:.3f}  "
-          f"median {s['rmse_deg_median']:.3f}  max {s['rmse_deg_max']:.3f}")
-    print(f"  RSS [MB]  after warm-up {s['rss_start_mb']:.1f}  end {s['rss_end_mb']:.1f}  "
-          f"max {s['rss_max_mb']:.1f}  slope {s['rss_slope_mb_per_min']:+.3f} MB/min "
-          f"(target: flat)")
+    print(f"  RMSE per {args.every:.0f} s window [deg]  min {_num(s['rmse_deg_min'], '.3f')}  "
+          f"median {_num(s['rmse_deg_median'], '.3f')}  max {_num(s['rmse_deg_max'], '.3f')}")
+    print(f"  RSS [MB]  after warm-up {_num(s['rss_start_mb'], '.1f')}  end "
+          f"{s['rss_end_mb']:.1f}  max {s['rss_max_mb']:.1f}  slope "
+          f"{_num(s['rss_slope_mb_per_min'], '+.3f')} MB/min (target: flat)")
     if args.json:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=1))
         print(f"  JSON: {out}")
-    return 0
+    return 130 if result["interrupted"] else 0
+
+
+def _num(value: float | None, fmt: str) -> str:
+    """``value`` formatted, or "n/a" (a soak interrupted before the warm-up ended)."""
+    return "n/a" if value is None or not math.isfinite(value) else format(value, fmt)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@
     p_max: 400000.0               # [Pa] gauge, highest set pressure of each regulator
     # safety parameters (everything below but heartbeat_timeout/latency_window): they change
     # only while the node is unconfigured (msg_docs/valve_driver.md)
-    max_command_age: 0.01         # [s] older commands are dropped (the watchdog handles silence)
+    max_command_age: 0.02         # [s] older commands are dropped (the watchdog handles silence)
     max_command_lead: 0.002       # [s] commands stamped further in the future: refused + stop
     command_timeout: 0.02         # [s] watchdog (4 periods): no accepted command -> hold
     watchdog_hold: 0.1            # [s] hold the applied command, then the controlled stop

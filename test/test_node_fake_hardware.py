@@ -182,7 +182,7 @@ def test_composed_smoke_dp_moves_theta_positive_at_200hz(graph: Any, executor_ki
     assert 100.0 <= rate <= 205.0
     assert np.median(gaps) == pytest.approx(0.005, abs=0.001)
     # none is refused; most are applied: the loop closes at about the sample rate. On a loaded
-    # machine the rest are the machine's, by design: older than max_command_age (10 ms) on
+    # machine the rest are the machine's, by design: older than max_command_age (20 ms) on
     # arrival (rejected as stale), or superseded in the depth-1 command queue by the next one
     # before this single executor took them (CI run of 8ecced6: 340 of 498 applied; beside two
     # bursty half-core loads 451 of 597, none stale, p50 sample->valve 5.6 ms)

@@ -117,7 +117,7 @@ class Rig:
             self.module.start()
         self.sniffer = open_bus(interface, channel)
         # Commands are stamped when the test publishes them; on a loaded machine delivery can
-        # take tens of ms, which the default 10 ms staleness limit would (rightly) reject.
+        # take tens of ms, which the default 20 ms staleness limit would (rightly) reject.
         # Tests that are not about staleness therefore use a generous limit.
         params.setdefault("max_command_age", 0.5)
         overrides = [Parameter("can.channel", value=channel),

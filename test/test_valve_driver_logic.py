@@ -70,6 +70,27 @@ def test_guard_config_converts_units() -> None:
     assert cfg.stop_rate == pytest.approx(20e3)  # Pa/s: speed / (gain * margin) in kPa/s
 
 
+def test_a_late_command_newer_than_the_applied_one_is_applied_by_default() -> None:
+    """Below the watchdog's command_timeout a late command is fresher than the applied one.
+
+    Dropping it (the 10 ms default before) left the older command on the valves and, through
+    ``valve/applied``, made the controller re-enter: a soak beside the loaded suite latched a
+    joint-limit stop at 10 ms and none at 20 ms (msg_docs/valve_driver.md, *Stale commands*).
+    """
+    cfg = guard_config(DEFAULTS)
+    assert cfg.max_age_ns == round(DEFAULTS["command_timeout"] * 1e9) == 20 * MS
+    g = tracking(50e3, cfg)
+    now = 1100 * MS
+    late = g.command(40e3, now - 15 * MS, now, now * 1e-9)  # 15 ms old, newer than the applied
+    assert late.key is None and late.write == muscle_pressures(40e3, cfg.p0)
+    g.written(late.write)
+    later = now + 15 * MS
+    backlog = g.command(30e3, now - 10 * MS, later, later * 1e-9)  # newer, but 25 ms old
+    assert backlog.key == "rejected_stale" and backlog.write is None
+    older = g.command(30e3, now - 16 * MS, now, now * 1e-9)  # 16 ms old, older than the last
+    assert older.key == "rejected_stale"
+
+
 def test_owner_lock_takes_the_first_publisher_and_keeps_it() -> None:
     lock = OwnerLock()
     assert lock.check([], "/pam/pressure_command") is None and not lock.locked

@@ -30,8 +30,10 @@ VALVE_DRIVER_PARAMS: tuple[ParamSpec, ...] = (
               "P0 - |dP| below it are refused", range=(0.0, 1e6), units="Pa"),
     ParamSpec("p_max", 400e3, "highest set pressure of each regulator, gauge; commands with "
               "P0 + |dP| above it are refused", range=(0.0, 1e6), units="Pa"),
-    ParamSpec("max_command_age", 0.010, "drop commands whose stamp is older than this vs. the "
-              "ROS clock (the watchdog handles the silence)", range=(1e-4, 1.0), units="s"),
+    ParamSpec("max_command_age", 0.020, "drop commands whose stamp is older than this vs. the "
+              "ROS clock (the watchdog handles the silence); at most command_timeout is useful: "
+              "a dropped command is newer than the applied one it leaves in place",
+              range=(1e-4, 1.0), units="s"),
     ParamSpec("max_command_lead", 0.002, "refuse (controlled stop) commands stamped further "
               "than this in the future", range=(0.0, 0.1), units="s"),
     ParamSpec("command_timeout", 0.020, "watchdog: no accepted command for this long after "

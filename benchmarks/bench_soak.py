@@ -7,7 +7,10 @@ the soak of issue 12) and, every ``--every`` seconds, records:
 * the process's resident memory (``VmRSS`` of ``/proc/self/status``) [MB];
 * the controller's counters (protective stops, holds, missed samples, resyncs, implausible
   samples) and the valve driver's (watchdog trips, stops, refused commands);
-* the RMSE [deg] of the tracking error over the last window.
+* the RMSE [deg] of the tracking error over the last window (the loop's error, to its own
+  reference), and of the angle to the reference generator's trajectory, with the largest offset
+  of the loop's reference from that trajectory (re-entry blends carry it off; the loop's own
+  error does not show it).
 
 The recorder keeps the last 60 s of the state stream only (``Graph.start(max_rows=...)``), so
 the memory figure is the graph's own, not the recorder filling up. Memory growth is the slope
@@ -60,6 +63,34 @@ def _window_rmse_deg(recorder, rows_since: int) -> float:
     return float(np.sqrt(np.mean(e * e)) * DEG_PER_RAD)
 
 
+def _window_trajectory_deg(recorder, rows_since: int, core) -> tuple[float, float]:
+    """RMSE of the angle to the generator's trajectory and the largest |y*_loop - y*_traj| [deg].
+
+    The loop's own error (:func:`_window_rmse_deg`) is to its reference, which a re-entry
+    blends from the joint's motion: a chain of re-entries can carry it away from the
+    trajectory while the joint tracks it closely. ``core`` is the reference generator's
+    :class:`~pam_control.core.reference_core.ReferenceCore`; its trajectory evaluated at each
+    sample's stamp is what the loop was asked to follow (nan while it has none).
+    """
+    from pam_control.core.state_layout import COL
+    from pam_control.core.units import DEG_PER_RAD
+
+    rows = list(recorder.rows)[-rows_since:] if rows_since > 0 else []
+    if not rows or core.trajectory is None:
+        return math.nan, math.nan
+    r = np.asarray(rows, dtype=float)
+    t_rel = (np.round(r[:, COL.t_sample] * 1e9) - core.origin_ns) * 1e-9
+    keep = t_rel >= 0.0
+    if not keep.any():
+        return math.nan, math.nan
+    target = np.asarray(core.trajectory.position(t_rel[keep]), dtype=float)
+    y = r[keep, COL.y] * DEG_PER_RAD
+    y_ref = r[keep, COL.y_ref] * DEG_PER_RAD
+    live = np.isfinite(y_ref)
+    offset = float(np.max(np.abs(y_ref[live] - target[live]))) if live.any() else math.nan
+    return float(np.sqrt(np.mean((y - target) ** 2))), offset
+
+
 def soak(args: argparse.Namespace) -> dict:
     """Run the graph and return the samples and the summary."""
     import rclpy
@@ -82,6 +113,7 @@ def soak(args: argparse.Namespace) -> dict:
         graph = Graph(cfg, context, executor)
         graph.start(max_rows=WINDOW_ROWS)
         controller, valve = graph.nodes["afsmc_controller"], graph.nodes["valve_driver"]
+        generator = graph.nodes["reference_generator"].core
         t0 = time.monotonic()
         next_t = t0
         dumped = 0
@@ -93,9 +125,12 @@ def soak(args: argparse.Namespace) -> dict:
                 interrupted = True
                 break
             loop = controller.counters
+            n_rows = int(args.every * 200)
+            rmse_traj, ref_offset = _window_trajectory_deg(graph.recorder, n_rows, generator)
             samples.append({
                 "t_s": round(time.monotonic() - t0, 2), "rss_mb": round(rss_mb(), 2),
-                "rmse_deg": _window_rmse_deg(graph.recorder, int(args.every * 200)),
+                "rmse_deg": _window_rmse_deg(graph.recorder, n_rows),
+                "rmse_trajectory_deg": rmse_traj, "reference_offset_max_deg": ref_offset,
                 **{k: int(loop[k]) for k in LOOP_COUNTERS},
                 **{f"valve_{k}": int(getattr(valve, k)) for k in VALVE_COUNTERS},
             })
@@ -145,6 +180,10 @@ def summarize(samples: list[dict], warm_up: float) -> dict:
     late = t >= warm_up
     slope = float(np.polyfit(t[late] / 60.0, rss[late], 1)[0]) if late.sum() >= 3 else math.nan
     rmse = np.array([s["rmse_deg"] for s in samples if math.isfinite(s["rmse_deg"])])
+    traj = np.array([s["rmse_trajectory_deg"] for s in samples
+                     if math.isfinite(s["rmse_trajectory_deg"])])
+    offs = np.array([s["reference_offset_max_deg"] for s in samples
+                     if math.isfinite(s["reference_offset_max_deg"])])
     last = samples[-1]
     return {
         "duration_s": float(t[-1]), "rss_start_mb": float(rss[late][0]) if late.any() else None,
@@ -153,6 +192,9 @@ def summarize(samples: list[dict], warm_up: float) -> dict:
         "rmse_deg_min": float(rmse.min()) if rmse.size else None,
         "rmse_deg_median": float(np.median(rmse)) if rmse.size else None,
         "rmse_deg_max": float(rmse.max()) if rmse.size else None,
+        "rmse_trajectory_deg_median": float(np.median(traj)) if traj.size else None,
+        "rmse_trajectory_deg_max": float(traj.max()) if traj.size else None,
+        "reference_offset_max_deg": float(offs.max()) if offs.size else None,
         **{k: last[k] for k in LOOP_COUNTERS},
         **{f"valve_{k}": last[f"valve_{k}"] for k in VALVE_COUNTERS},
     }
@@ -190,6 +232,10 @@ def main() -> int:
           f"resyncs {s['resyncs']}   implausible {s['implausible']}")
     print(f"  RMSE per {args.every:.0f} s window [deg]  min {_num(s['rmse_deg_min'], '.3f')}  "
           f"median {_num(s['rmse_deg_median'], '.3f')}  max {_num(s['rmse_deg_max'], '.3f')}")
+    print(f"  to the trajectory  RMSE per window median "
+          f"{_num(s['rmse_trajectory_deg_median'], '.3f')}  max "
+          f"{_num(s['rmse_trajectory_deg_max'], '.3f')} deg; the loop's reference at most "
+          f"{_num(s['reference_offset_max_deg'], '.2f')} deg off it (re-entry blends)")
     print(f"  RSS [MB]  after warm-up {_num(s['rss_start_mb'], '.1f')}  end "
           f"{s['rss_end_mb']:.1f}  max {s['rss_max_mb']:.1f}  slope "
           f"{_num(s['rss_slope_mb_per_min'], '+.3f')} MB/min (target: flat)")

@@ -234,3 +234,55 @@ def test_refuses_to_start_while_another_node_commands_the_valves(
             getattr(n, "shutdown_safely", lambda: None)()
             n.destroy_node()
         executor.shutdown()
+
+
+def test_samples_that_queued_while_the_node_was_busy_are_all_recorded(
+        ros_context: Any, tmp_path: Path) -> None:
+    """A burst of joint_states (the node starved meanwhile) is recorded whole, not the newest.
+
+    On the depth-1 control QoS the node kept only the last sample of a burst: beside a pinned
+    hog 9-161 of 4000 samples of an identification went missing that way and in part elsewhere
+    (three runs; 12-87 with the queue), and a hog-campaign run had both attempts rejected with
+    411 and 451 missing.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import FluidPressure, JointState
+
+    from pam_control.nodes.identify import Identify
+    from pam_control.nodes.qos import QOS_CONTROL
+    from pam_control.nodes.runtime import make_executor
+
+    executor = make_executor("events", ros_context)
+    stand_in = rclpy.create_node("sensor_and_valves", namespace="/ident_burst",
+                                 context=ros_context)
+    stand_in.create_subscription(FluidPressure, "pressure_command", lambda m: None, QOS_CONTROL)
+    sensor = stand_in.create_publisher(JointState, "joint_states", QOS_CONTROL)  # the sensor's
+    node = Identify(context=ros_context, namespace="/ident_burst", parameter_overrides=[
+        Parameter("output.dir", value=str(tmp_path))])
+    t0 = time.time_ns()
+
+    def publish(k: int) -> None:
+        msg = JointState(name=["pam_joint"], position=[0.0])
+        stamp = t0 + k * 5_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        sensor.publish(msg)
+
+    try:
+        for n in (stand_in, node):
+            executor.add_node(n)
+        assert spin_until(executor, lambda: sensor.get_subscription_count() >= 1
+                          and stand_in.count_publishers("/ident_burst/pressure_command") >= 1,
+                          5.0)
+        publish(0)
+        assert spin_until(executor, lambda: node.session.started, 5.0), node.start_error
+        n0 = len(node.experiment.record.t)
+        for k in range(1, 9):  # eight samples while the executor does not run
+            publish(k)
+        spin_until(executor, lambda: len(node.experiment.record.t) >= n0 + 8, 2.0)
+        assert len(node.experiment.record.t) == n0 + 8
+    finally:
+        for n in (stand_in, node):
+            executor.remove_node(n)
+            n.destroy_node()
+        executor.shutdown()

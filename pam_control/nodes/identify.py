@@ -58,8 +58,10 @@ class Identify(Node):
         self.experiment = self.session.experiment
         self._msg = FluidPressure()
         self._pub = self.create_publisher(FluidPressure, "pressure_command", QOS_CONTROL)
+        # a queue, not only the newest sample: a starved process records every sample late
+        # rather than losing it (the commands of late ones are the driver's to drop as stale)
         self._sub = self.create_subscription(JointState, "joint_states", self._on_sample,
-                                             QOS_CONTROL)
+                                             QOS_STREAM)
         self._psubs = []
         if self._params["analysis.use_pressures"]:
             self._psubs = [self.create_subscription(

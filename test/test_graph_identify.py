@@ -126,7 +126,9 @@ def test_envelope_exit_ends_with_valves_safe_and_no_parameter_file(
         in_ramp = np.asarray(exp.record.phase) == "ramp"
         ramp = np.asarray(exp.record.u)[in_ramp]
         t = np.asarray(exp.record.t)[in_ramp]
-        assert ramp.size >= 0.4 / 0.005 and ramp[-1] == 0.0
+        # the 0.5 s ramp in time; its sample count is the machine's (a hog-campaign run
+        # recorded 66 of the ~100 samples, the node starved)
+        assert ramp.size >= 2 and t[-1] - t[0] >= 0.4 and ramp[-1] == 0.0
         # a ramp in time: |d(dP)/dt| <= |dP at the exit| / ramp_time, whatever the jitter
         rate = np.abs(np.diff(ramp)) / np.diff(t)
         assert np.max(rate) <= abs(ramp[0]) / 0.5 * 1.01 + 1e-9

@@ -74,8 +74,9 @@ def test_a_late_command_newer_than_the_applied_one_is_applied_by_default() -> No
     """Below the watchdog's command_timeout a late command is fresher than the applied one.
 
     Dropping it (the 10 ms default before) left the older command on the valves and, through
-    ``valve/applied``, made the controller re-enter: a soak beside the loaded suite latched a
-    joint-limit stop at 10 ms and none at 20 ms (msg_docs/valve_driver.md, *Stale commands*).
+    ``valve/applied``, made the controller re-enter: two soaks side by side beside the loaded
+    suite dropped 3,510 commands at 10 ms and 395 at 20 ms, with 810 and 161 watchdog trips
+    (msg_docs/valve_driver.md, *Stale commands*).
     """
     cfg = guard_config(DEFAULTS)
     assert cfg.max_age_ns == round(DEFAULTS["command_timeout"] * 1e9) == 20 * MS

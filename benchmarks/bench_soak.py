@@ -52,43 +52,35 @@ def rss_mb() -> float:
     return math.nan
 
 
-def _window_rmse_deg(recorder, rows_since: int) -> float:
-    from pam_control.core.state_layout import COL
-    from pam_control.core.units import DEG_PER_RAD
+def _window_errors_deg(recorder, rows_since: int, core) -> tuple[float, float, float]:
+    """RMSE of the loop's error, RMSE of the angle to the trajectory, largest reference offset.
 
-    rows = list(recorder.rows)[-rows_since:] if rows_since > 0 else []
-    if not rows:
-        return math.nan
-    e = np.fromiter((r[COL.e] for r in rows), dtype=float)
-    return float(np.sqrt(np.mean(e * e)) * DEG_PER_RAD)
-
-
-def _window_trajectory_deg(recorder, rows_since: int, core) -> tuple[float, float]:
-    """RMSE of the angle to the generator's trajectory and the largest |y*_loop - y*_traj| [deg].
-
-    The loop's own error (:func:`_window_rmse_deg`) is to its reference, which a re-entry
-    blends from the joint's motion: a chain of re-entries can carry it away from the
-    trajectory while the joint tracks it closely. ``core`` is the reference generator's
-    :class:`~pam_control.core.reference_core.ReferenceCore`; its trajectory evaluated at each
+    All [deg], over the last ``rows_since`` state rows. The loop's own error is to its
+    reference, which a re-entry blends from the joint's motion: a chain of re-entries can carry
+    it away from the trajectory while the joint tracks it closely. ``core`` is the reference
+    generator's :class:`~pam_control.core.reference_core.ReferenceCore`; its trajectory at each
     sample's stamp is what the loop was asked to follow (nan while it has none).
     """
     from pam_control.core.state_layout import COL
     from pam_control.core.units import DEG_PER_RAD
 
     rows = list(recorder.rows)[-rows_since:] if rows_since > 0 else []
-    if not rows or core.trajectory is None:
-        return math.nan, math.nan
+    if not rows:
+        return math.nan, math.nan, math.nan
     r = np.asarray(rows, dtype=float)
+    rmse_loop = float(np.sqrt(np.mean(r[:, COL.e] ** 2)) * DEG_PER_RAD)
+    if core.trajectory is None:
+        return rmse_loop, math.nan, math.nan
     t_rel = (np.round(r[:, COL.t_sample] * 1e9) - core.origin_ns) * 1e-9
     keep = t_rel >= 0.0
     if not keep.any():
-        return math.nan, math.nan
+        return rmse_loop, math.nan, math.nan
     target = np.asarray(core.trajectory.position(t_rel[keep]), dtype=float)
     y = r[keep, COL.y] * DEG_PER_RAD
     y_ref = r[keep, COL.y_ref] * DEG_PER_RAD
     live = np.isfinite(y_ref)
     offset = float(np.max(np.abs(y_ref[live] - target[live]))) if live.any() else math.nan
-    return float(np.sqrt(np.mean((y - target) ** 2))), offset
+    return rmse_loop, float(np.sqrt(np.mean((y - target) ** 2))), offset
 
 
 def soak(args: argparse.Namespace) -> dict:
@@ -125,12 +117,12 @@ def soak(args: argparse.Namespace) -> dict:
                 interrupted = True
                 break
             loop = controller.counters
-            n_rows = int(args.every * 200)
-            rmse_traj, ref_offset = _window_trajectory_deg(graph.recorder, n_rows, generator)
+            rmse, rmse_traj, ref_offset = _window_errors_deg(
+                graph.recorder, int(args.every * 200), generator)
             samples.append({
                 "t_s": round(time.monotonic() - t0, 2), "rss_mb": round(rss_mb(), 2),
-                "rmse_deg": _window_rmse_deg(graph.recorder, n_rows),
-                "rmse_trajectory_deg": rmse_traj, "reference_offset_max_deg": ref_offset,
+                "rmse_deg": rmse, "rmse_trajectory_deg": rmse_traj,
+                "reference_offset_max_deg": ref_offset,
                 **{k: int(loop[k]) for k in LOOP_COUNTERS},
                 **{f"valve_{k}": int(getattr(valve, k)) for k in VALVE_COUNTERS},
             })

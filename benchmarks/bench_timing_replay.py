@@ -118,8 +118,7 @@ def replay(t_samples: np.ndarray, latencies: np.ndarray, mode: str, max_age: flo
                for k in range(int(times[-1] / DRIVER_PERIOD) + 2)]
     heapq.heapify(events)
     t_accept = -math.inf
-    figures: dict[str, float | int | str] = {"stop": "", "stop_t": math.nan, "drops": 0,
-                                             "watchdog": 0}
+    stop, stop_t, drops, trips = "", math.nan, 0, 0
     peak_w = max_offset = 0.0
     sq, n_sq = 0.0, 0
 
@@ -132,7 +131,7 @@ def replay(t_samples: np.ndarray, latencies: np.ndarray, mode: str, max_age: flo
         now, kind, i, dp = heapq.heappop(events)
         if kind == TIMER:
             if guard.state == TRACKING and now - t_accept > timeout and math.isfinite(t_accept):
-                figures["watchdog"] = int(figures["watchdog"]) + guard.watchdog(now, "watchdog")
+                trips += guard.watchdog(now, "watchdog")
             pair = guard.tick(now)
             if pair is not None:
                 put(pair, now)
@@ -143,7 +142,7 @@ def replay(t_samples: np.ndarray, latencies: np.ndarray, mode: str, max_age: flo
                 put(verdict.write, now)
                 t_accept = now
             elif verdict.key == "rejected_stale":
-                figures["drops"] = int(figures["drops"]) + 1
+                drops += 1
             continue
         rig.advance_to(now)
         w = abs(rig.omega) * DEG_PER_RAD
@@ -160,15 +159,15 @@ def replay(t_samples: np.ndarray, latencies: np.ndarray, mode: str, max_age: flo
                 max_offset = max(max_offset, abs(tick.y_ref - target))
             sq += (rig.theta * DEG_PER_RAD - target) ** 2
             n_sq += 1
-        if loop.stopped and not figures["stop"]:
-            figures["stop"], figures["stop_t"] = loop.stop_reason, now - warm_up
+        if loop.stopped and not stop:
+            stop, stop_t = loop.stop_reason, now - warm_up
         if tick.kind in (COMMAND, HOLD, STOP) and math.isfinite(tick.u):
             heapq.heappush(events, (now + float(lats[i]), ARRIVAL, i, tick.u * PA_PER_KPA))
     c = loop.counters
-    figures.update(restarts=int(c["restarts"]), resyncs=int(c["resyncs"]),
-                   missed=int(c["missed_samples"]), peak_speed=peak_w, max_offset=max_offset,
-                   rmse_true=math.sqrt(sq / n_sq) if n_sq else math.nan)
-    return figures
+    return {"stop": stop, "stop_t": stop_t, "drops": drops, "watchdog": trips,
+            "restarts": int(c["restarts"]), "resyncs": int(c["resyncs"]),
+            "missed": int(c["missed_samples"]), "peak_speed": peak_w, "max_offset": max_offset,
+            "rmse_true": math.sqrt(sq / n_sq) if n_sq else math.nan}
 
 
 def main() -> int:

@@ -17,6 +17,24 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 
+UDP_INGRESS_PROFILE = REPO / "config" / "fastdds_udp_ingress.xml"
+"""The package's Fast DDS profile for a process that may be frozen (see the file)."""
+
+
+def udp_ingress_env() -> dict[str, str]:
+    """Return the environment that gives a new ROS process :data:`UDP_INGRESS_PROFILE`.
+
+    Fast DDS 3 reads ``FASTDDS_DEFAULT_PROFILES_FILE``; Fast DDS 2 (Jazzy's ``ros-fastrtps``
+    wheel) only ``FASTRTPS_DEFAULT_PROFILES_FILE``, which Fast DDS 3 reports as deprecated.
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        version("ros-fastrtps")
+    except PackageNotFoundError:
+        return {"FASTDDS_DEFAULT_PROFILES_FILE": str(UDP_INGRESS_PROFILE)}
+    return {"FASTRTPS_DEFAULT_PROFILES_FILE": str(UDP_INGRESS_PROFILE)}
+
 
 def spin_until(
     executor: Any, predicate: Callable[[], bool], timeout: float, period: float = 0.005

@@ -15,11 +15,12 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 import pytest
-from pam_test_utils import REPO, spin_until
+from pam_test_utils import REPO, spin_until, udp_ingress_env
 
 from pam_control.core import metrics
 from pam_control.core.state_layout import COL
@@ -472,15 +473,20 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     missed in runs of two or three, below the loop's restart gap). Returns the graph, the
     time of the stall and the peak joint speed [deg/s] after it (the fake rig's true speed).
 
+    The child processes run with the package's UDP-ingress Fast DDS profile
+    (config/fastdds_udp_ingress.xml), as the docs tell an integrator to run a process that may
+    freeze: without it this process's publishers were held 1-4 s by Fast DDS's shared-memory
+    health check of the SIGSTOPped subscriber (4 of 8 attempts in 5 idle runs of the
+    starved-controller test on 2026-12-21; all 3 attempts of one hog-campaign run on
+    2026-12-22), freezing the drivers and the fake rig of this process: not the scenario.
     A run that something else stalled beyond the ride-through (see :func:`_uninjected_stall`)
-    is not the scenario: it is closed and run again, up to :data:`STALL_ATTEMPTS` times. The
-    usual cause is this process's publisher held 1-2 s by Fast DDS's shared-memory health check
-    of the SIGSTOPped subscriber: in 5 runs of the starved-controller test on an idle machine
-    (2026-12-21) 4 of 8 attempts were blocked so, two runs in both of their two attempts.
+    is closed and run again, up to :data:`STALL_ATTEMPTS` times.
     """
     for attempt in range(1, STALL_ATTEMPTS + 1):
-        graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
-                          frequency=0.5, amplitude_deg=20.0, namespace=f"/pam_stall_{attempt}")
+        with _child_env(udp_ingress_env()):
+            graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
+                              frequency=0.5, amplitude_deg=20.0,
+                              namespace=f"/pam_stall_{attempt}")
         graph.start()
         graph.spin_for(3.0)
         child = graph.children[target]
@@ -503,10 +509,30 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
         graph.spin_for(3.0)
         other = _uninjected_stall(graph, t_stop + stall_s, time.time())
         if other is None:
+            print(f"attempt {attempt}: longest executor step of this process "
+                  f"{graph.longest_step_s * 1e3:.0f} ms")
             return graph, t_stop, float(_true_speed(graph, t_stop).max())
         print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs again")
         graph.close()
     raise AssertionError(f"all {STALL_ATTEMPTS} attempts stalled beyond the injected one: {other}")
+
+
+@contextmanager
+def _child_env(extra: dict[str, str]) -> Iterator[None]:
+    """Give child processes started inside ``extra`` in their environment.
+
+    This process's own participant exists already and is not affected.
+    """
+    saved = {key: os.environ.get(key) for key in extra}
+    os.environ.update(extra)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def _uninjected_stall(graph: Graph, since: float, t_end: float) -> str | None:

@@ -9,23 +9,29 @@ from __future__ import annotations
 
 import os
 import re
+import select
 import signal
 import subprocess
 import sys
-import time
 from typing import Any
 
 from pam_test_utils import REPO, spin_until, udp_ingress_env
 
 PROBE = """
-import select, sys, rclpy
+import select, sys, time, rclpy
 from std_msgs.msg import String
 rclpy.init()
 node = rclpy.create_node("dds_probe_" + sys.argv[1])
 got = []
-node.create_subscription(String, "dds_probe", lambda msg: got.append(msg.data), 10)
+sub = node.create_subscription(String, "dds_probe", lambda msg: got.append(msg.data), 100)
+while sub.get_publisher_count() == 0:
+    rclpy.spin_once(node, timeout_sec=0.01)
 print("ready", flush=True)
 while not select.select([sys.stdin], [], [], 0.0)[0]:
+    rclpy.spin_once(node, timeout_sec=0.01)
+last = sys.stdin.readline().split()[1]
+end = time.monotonic() + 10.0
+while (not got or got[-1] != last) and time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.01)
 print("received", len(got), got[-1] if got else "-", flush=True)
 """
@@ -60,24 +66,27 @@ def test_a_process_with_the_udp_ingress_profile_opens_no_shared_memory_port(
     node = rclpy.create_node("dds_probe_publisher", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    pub = node.create_publisher(String, "dds_probe", 10)
+    pub = node.create_publisher(String, "dds_probe", 100)
     children: dict[str, subprocess.Popen] = {}
     ports = {"before": _shm_ports(os.getpid())}
     received = {}
     try:
         for tag, extra in (("shm", {}), ("udp", udp_ingress_env())):
             child = children[tag] = _start(tag, extra)
-            assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+            assert child.stdout is not None
+            # DDS discovery runs on Fast DDS's own threads: no spinning needed meanwhile
+            assert select.select([child.stdout], [], [], 20.0)[0], \
+                f"{tag}: the probe never matched the publisher"
+            assert child.stdout.readline().strip() == "ready"
             assert spin_until(executor,
                               lambda: pub.get_subscription_count() == len(children), 20.0)
             for i in range(40):
                 pub.publish(String(data=str(i)))
                 executor.spin_once(timeout_sec=0.01)
-            time.sleep(0.2)
             ports[tag] = _shm_ports(os.getpid())
         for tag, child in children.items():
             assert child.stdin is not None and child.stdout is not None
-            child.stdin.write("report\n")
+            child.stdin.write("report 39\n")  # it waits up to 10 s for the last message
             child.stdin.flush()
             _, count, last = child.stdout.readline().split()
             received[tag] = (int(count), last)
@@ -91,7 +100,6 @@ def test_a_process_with_the_udp_ingress_profile_opens_no_shared_memory_port(
     assert ports["shm"] > ports["before"], f"no port of the control peer was mapped: {ports}"
     assert ports["udp"] == ports["shm"], \
         f"ports of the profiled peer were mapped: {sorted(ports['udp'] - ports['shm'])}"
-    # the first messages can go before the subscriber has matched the writer in turn; the
-    # rest arrive, the last one included
-    assert received["udp"][1] == "39" and received["udp"][0] >= 20, received
-    assert received["shm"][1] == "39" and received["shm"][0] >= 60, received
+    # reliable, both ends matched before the first message (the child reports ready once it
+    # sees the publisher), queues of 100: nothing is lost on loopback
+    assert received == {"shm": (80, "39"), "udp": (40, "39")}, received

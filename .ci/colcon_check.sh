@@ -33,7 +33,7 @@ unset PYTHONPATH AMENT_PREFIX_PATH COLCON_PREFIX_PATH
 fail=0
 marker="install/pam_control/share/ament_index/resource_index/packages/pam_control"
 [ -f "$marker" ] && echo "ok: ament index marker $marker" || { echo "MISSING: $marker"; fail=1; }
-for f in package.xml config msg_docs; do
+for f in package.xml config config/fastdds_udp_ingress.xml msg_docs; do
   [ -e "install/pam_control/share/pam_control/$f" ] && echo "ok: share/pam_control/$f" \
     || { echo "MISSING: share/pam_control/$f"; fail=1; }
 done

@@ -15,7 +15,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -483,7 +482,9 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     is closed and run again, up to :data:`STALL_ATTEMPTS` times.
     """
     for attempt in range(1, STALL_ATTEMPTS + 1):
-        with _child_env(udp_ingress_env()):
+        with pytest.MonkeyPatch.context() as env:  # seen by the child processes only
+            for key, value in udp_ingress_env().items():
+                env.setenv(key, value)
             graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
                               frequency=0.5, amplitude_deg=20.0,
                               namespace=f"/pam_stall_{attempt}")
@@ -515,24 +516,6 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
         print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs again")
         graph.close()
     raise AssertionError(f"all {STALL_ATTEMPTS} attempts stalled beyond the injected one: {other}")
-
-
-@contextmanager
-def _child_env(extra: dict[str, str]) -> Iterator[None]:
-    """Give child processes started inside ``extra`` in their environment.
-
-    This process's own participant exists already and is not affected.
-    """
-    saved = {key: os.environ.get(key) for key in extra}
-    os.environ.update(extra)
-    try:
-        yield
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
 
 
 def _uninjected_stall(graph: Graph, since: float, t_end: float) -> str | None:

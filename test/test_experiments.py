@@ -5,11 +5,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from pam_test_utils import NodeProcess, wait_until
 
 from pam_control.experiments import cli, report
 from pam_control.experiments.offline import run_all, run_spec
@@ -238,3 +241,53 @@ def test_offline_mode_never_imports_rclpy(tmp_path) -> None:
                           env=env, timeout=60)
     assert proc.returncode == 0, proc.stderr
     report.validate_results(json.loads(proc.stdout))
+
+
+@pytest.mark.parametrize(("sig", "target", "jobs", "code"), [
+    (signal.SIGINT, "group", 1, 130),    # a terminal's Ctrl-C
+    (signal.SIGINT, "group", 2, 130),    # ... reaches the workers too
+    (signal.SIGTERM, "main", 2, 143),    # a process manager
+    (signal.SIGTERM, "worker", 2, 1),    # a worker killed from outside
+])
+def test_a_stopped_run_ends_at_once_with_a_message_and_no_traceback(
+        tmp_path, sig: int, target: str, jobs: int, code: int) -> None:
+    """Issue 13, runs end cleanly: no traceback, no worker left running, nothing half written."""
+    out = tmp_path / "results.json"
+    child = NodeProcess("pam_control.experiments.cli", [
+        "--preset", "paper", "--controllers", "afsmc,smc", "--jobs", str(jobs),
+        "--duration", "10", "--json", str(out)], name=f"experiments-{target}")
+    try:
+        assert wait_until(lambda: "RMSE" in child.output(), timeout=60.0), child.output()
+        if target == "group":
+            child.signal(sig)
+        elif target == "main":
+            child.popen.send_signal(sig)
+        else:
+            workers = _children(child.pid)
+            assert workers, "no worker process found"
+            os.kill(workers[0], sig)
+        rc = child.popen.wait(timeout=15.0)
+        text = child.output()
+        assert rc == code, text
+        assert "Traceback" not in text, text
+        reason = ("a worker process ended abruptly" if target == "worker"
+                  else f"stopped by {signal.Signals(sig).name} after ")
+        assert reason in text and "of 26 runs" in text and "nothing written" in text, text
+        assert not out.exists()
+        with pytest.raises(ProcessLookupError):  # no worker survives its main process
+            os.killpg(child.pid, 0)
+    finally:
+        child.stop()
+
+
+def _children(pid: int) -> list[int]:
+    """PIDs of the direct children of ``pid`` (from /proc, Linux)."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids

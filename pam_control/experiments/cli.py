@@ -8,7 +8,9 @@ Examples
 ``experiments --mode graph --scenarios mixed-0.5`` (real time through the ROS graph).
 
 Exit status: 0 on success (a diverged run is a result, shown in the tables, not an error),
-2 on bad arguments.
+2 on bad arguments, 1 if a worker process was killed, 128 + the signal's number when stopped
+by Ctrl-C (130) or SIGTERM (143): the runs in progress end at once (a graph run with the valves
+put in their safe state), nothing is written, and no traceback is printed.
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ import argparse
 import importlib
 import json
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from pam_control.experiments import offline, report
@@ -122,8 +126,27 @@ def run_graph(
     return outcomes
 
 
-def _progress(stream: Any) -> Callable[[offline.RunOutcome], None]:
+def _raise_stop(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _stop_signal(exc: KeyboardInterrupt) -> int:
+    """Return the number of the signal behind ``exc``.
+
+    ``signal N`` comes from :func:`_raise_stop` or the graph's spin loop; Python's own Ctrl-C
+    handler gives no text (SIGINT).
+    """
+    text = str(exc)
+    if text.startswith("signal ") and text[7:].isdigit():
+        return int(text[7:])
+    return int(signal.SIGINT)
+
+
+def _progress(stream: Any, done: list[int] | None = None
+              ) -> Callable[[offline.RunOutcome], None]:
     def show(out: offline.RunOutcome) -> None:
+        if done is not None:
+            done[0] += 1
         m = out.metrics
         flag = f"  DIVERGED: {m['divergence_reason']}" if m["diverged"] else ""
         rmse = m["rmse"]
@@ -185,6 +208,30 @@ def _write(args: argparse.Namespace, text: str, outcomes: list[offline.RunOutcom
             print(f"experiments: wrote {args.json}", file=log)
 
 
+def _run_both(args: argparse.Namespace, specs: Sequence[RunSpec], settings: dict[str, Any],
+              log: Any, done: list[int]
+              ) -> tuple[list[offline.RunOutcome], list[offline.RunOutcome] | None, float]:
+    """Run the offline runs, then (graph mode) the same runs through the graph.
+
+    Returns the offline outcomes, the graph outcomes (None offline) and the offline wall
+    time [s]; ``done[0]`` counts finished runs.
+    """
+    print(f"experiments: {len(specs)} offline runs ({', '.join(settings['presets'])}, "
+          f"{settings['duration_s']:g} s each, seed {args.seed})", file=log, flush=True)
+    t0 = time.perf_counter()
+    outcomes = offline.run_all(
+        specs, jobs=args.jobs, keep_signals=args.out is not None, progress=_progress(log, done))
+    wall = time.perf_counter() - t0
+    if args.mode != "graph":
+        return outcomes, None, wall
+    from pam_control.launcher.graph import install_stop_handlers
+
+    importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
+    install_stop_handlers()  # from here a signal is acted on between two executor steps
+    print(f"experiments: {len(specs)} runs through the ROS graph (real time)", file=log)
+    return outcomes, run_graph(specs, progress=_progress(log, done)), wall
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``experiments`` console script.
 
@@ -196,27 +243,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit status (0 ok, 2 bad arguments).
+        Exit status (0 ok, 1 a worker killed, 2 bad arguments, 128 + N stopped by signal N).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
     specs, settings = _runs(parser, args)
     log = sys.stderr
-    if args.mode == "graph":
-        from pam_control.launcher.graph import install_stop_handlers
-
-        importlib.import_module(GRAPH_MODULE).LAYOUT = args.layout
-        install_stop_handlers()
-    print(f"experiments: {len(specs)} offline runs ({', '.join(settings['presets'])}, "
-          f"{settings['duration_s']:g} s each, seed {args.seed})", file=log, flush=True)
-    t0 = time.perf_counter()
-    outcomes = offline.run_all(
-        specs, jobs=args.jobs, keep_signals=args.out is not None, progress=_progress(log))
-    wall = time.perf_counter() - t0
-    graph_outcomes = None
-    if args.mode == "graph":
-        print(f"experiments: {len(specs)} runs through the ROS graph (real time)", file=log)
-        graph_outcomes = run_graph(specs, progress=_progress(log))
+    previous = {s: signal.signal(s, _raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    done = [0]
+    total = len(specs) * (2 if args.mode == "graph" else 1)
+    try:
+        outcomes, graph_outcomes, wall = _run_both(args, specs, settings, log, done)
+    except KeyboardInterrupt as exc:
+        signum = _stop_signal(exc)
+        print(f"experiments: stopped by {signal.Signals(signum).name} after {done[0]} of "
+              f"{total} runs; nothing written", file=log)
+        return 128 + signum
+    except BrokenProcessPool as exc:
+        print(f"experiments: a worker process ended abruptly after {done[0]} of {total} runs "
+              f"({exc}); nothing written", file=log)
+        return 1
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     text = report.format_report(outcomes, wall_time=wall)
     if graph_outcomes is not None:
         text += "\nGraph mode (real time) against offline:\n\n"

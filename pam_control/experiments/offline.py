@@ -14,7 +14,9 @@ Evaluation (:func:`evaluate`) applies the package's single definitions
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -309,6 +311,10 @@ def run_all(
     ------
     ValueError
         ``jobs < 0``, or a custom ``preset_loader`` with several jobs.
+    KeyboardInterrupt
+        Passed on after the worker processes were ended (none keeps running).
+    concurrent.futures.process.BrokenProcessPool
+        A worker process ended abruptly (killed from outside).
     """
     if jobs < 0:
         raise ValueError(f"jobs: must be >= 0 (got {jobs!r})")
@@ -325,12 +331,32 @@ def run_all(
         return outcomes
     if preset_loader is not None:
         raise ValueError("preset_loader: only supported with jobs=1")
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_ignores_sigint)
+    try:
         for out in pool.map(_run_spec_worker, [(s, keep_signals) for s in specs]):
             outcomes.append(out)
             if progress is not None:
                 progress(out)
+    except BaseException:
+        # Interrupted (or a worker died): end the workers now rather than after the grid.
+        for child in multiprocessing.active_children():
+            child.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     return outcomes
+
+
+def _worker_ignores_sigint() -> None:
+    """Ignore SIGINT in a pool worker, and let SIGTERM end it (the pool's initializer).
+
+    A terminal's Ctrl-C reaches the whole process group; only the main process acts on it (it
+    ends the workers), so no worker prints a traceback of it. A worker does not inherit the
+    main process's handlers: SIGTERM sent to a worker alone ends it (the main process then
+    reports a broken pool).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def finite_or_none(value: Any) -> Any:

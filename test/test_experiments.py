@@ -204,6 +204,32 @@ def test_figures_and_csv(tmp_path) -> None:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_figures_draw_every_controller_run(tmp_path, monkeypatch) -> None:
+    """Figs. 5-9 showed AFSMC and SMC only: a run of other controllers gave empty axes."""
+    drawn: dict[str, object] = {}
+
+    def keep(plt, fig, path):
+        drawn[os.path.basename(path)] = fig
+        return path  # not saved; closed below
+
+    monkeypatch.setattr(report, "_save", keep)
+    outs = run_all([_spec(name, c, duration=6.0) for name in ("sine-0.5", "loadstep-0.5")
+                    for c in ("pid", "smc", "afsmc_prev")], keep_signals=True)
+    report.write_figures(outs, str(tmp_path))
+    assert sorted(drawn) == ["paper_fig5.png", "paper_fig9.png"]
+    for fig in drawn.values():
+        axes = fig.axes[:2] if fig is drawn["paper_fig5.png"] else fig.axes
+        for ax in axes:
+            lines = [ln for ln in ax.get_lines() if ln.get_label() != "reference"
+                     and not ln.get_label().startswith("_")]
+            assert [ln.get_label() for ln in lines] == ["SMC", "PID", "AFSMC_PREV"]
+            assert len({ln.get_color() for ln in lines}) == 3
+    import matplotlib.pyplot as plt
+
+    for fig in drawn.values():
+        plt.close(fig)
+
+
 def test_graph_hook_evaluates_like_offline(monkeypatch) -> None:
     import types
 

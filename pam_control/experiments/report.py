@@ -587,14 +587,30 @@ _FIGURES: tuple[tuple[str, str, bool, str], ...] = (
     ("fig8", "4", True, "Mixed-sine tracking with the 5 kg load"),
 )
 _COLORS = {"ref": "k", "afsmc": "tab:red", "smc": "tab:blue"}
+_MORE_COLORS = ("tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
+                "tab:cyan", "tab:gray")
+
+
+def _controllers_run(outcomes: Iterable[RunOutcome]) -> list[str]:
+    """Return the controllers in the order they were run, the paper's AFSMC and SMC first."""
+    names = list(dict.fromkeys(o.spec.controller for o in outcomes))
+    return sorted(names, key=lambda n: (n not in _COLORS, names.index(n)))
+
+
+def _color(ctrl: str, controllers: Sequence[str]) -> str:
+    """Return the colour of ``ctrl``: the paper's pair keeps its own, the rest a palette's."""
+    if ctrl in _COLORS:
+        return _COLORS[ctrl]
+    others = [c for c in controllers if c not in _COLORS]
+    return _MORE_COLORS[others.index(ctrl) % len(_MORE_COLORS)]
 
 
 def write_figures(outcomes: Sequence[RunOutcome], out_dir: str) -> list[str]:
     """PNG figures in the style of the paper's Figs. 5-9, one set per preset.
 
-    Figs. 5-8: one row per frequency, tracking (reference, AFSMC, SMC) on the left and the
-    tracking errors on the right. Fig. 9: tracking, error, disturbance estimate p̂ and ΔP
-    around the load step. Titles say "simulation" and name the preset.
+    Figs. 5-8: one row per frequency, tracking (reference and every controller run) on the
+    left and the tracking errors on the right. Fig. 9: tracking, error, disturbance estimate
+    p̂ and ΔP around the load step. Titles say "simulation" and name the preset.
 
     Parameters
     ----------
@@ -615,6 +631,7 @@ def write_figures(outcomes: Sequence[RunOutcome], out_dir: str) -> list[str]:
 
     os.makedirs(out_dir, exist_ok=True)
     idx = _index(o for o in outcomes if o.result is not None)
+    controllers = _controllers_run(outcomes)
     paths: list[str] = []
     for preset in sorted({o.spec.preset for o in outcomes}):
         for fig_id, table, load, title in _FIGURES:
@@ -625,12 +642,12 @@ def write_figures(outcomes: Sequence[RunOutcome], out_dir: str) -> list[str]:
                         and o.result is not None and sc not in scen):
                     scen.append(sc)
             if scen:
-                fig = _tracking_figure(plt, idx, preset, scen, fig_id, title)
+                fig = _tracking_figure(plt, idx, preset, scen, fig_id, title, controllers)
                 paths.append(_save(plt, fig, os.path.join(out_dir, f"{preset}_{fig_id}.png")))
         steps = [o for o in outcomes
                  if o.spec.preset == preset and o.load_step is not None and o.result is not None]
         if steps:
-            fig = _load_step_figure(plt, steps, preset)
+            fig = _load_step_figure(plt, steps, preset, controllers)
             paths.append(_save(plt, fig, os.path.join(out_dir, f"{preset}_fig9.png")))
     return paths
 
@@ -643,14 +660,15 @@ def _save(plt: Any, fig: Any, path: str) -> str:
 
 
 def _tracking_figure(plt: Any, idx: dict[tuple[str, str, str], RunOutcome], preset: str,
-                     scen: list[Any], fig_id: str, title: str) -> Any:
+                     scen: list[Any], fig_id: str, title: str, controllers: Sequence[str]
+                     ) -> Any:
     """Figs. 5-8: per frequency, tracking (left) and the tracking errors (right)."""
     fig, axes = plt.subplots(len(scen), 2, figsize=(12, 2.8 * len(scen)), squeeze=False)
     for row, sc in enumerate(scen):
         ax_t, ax_e = axes[row]
         ref_drawn = False
         notes = []
-        for ctrl in ("afsmc", "smc"):
+        for ctrl in controllers:
             o = idx.get((preset, sc.name, ctrl))
             if o is None or o.result is None:
                 continue
@@ -659,8 +677,8 @@ def _tracking_figure(plt: Any, idx: dict[tuple[str, str, str], RunOutcome], pres
                 ax_t.plot(r.t, r.y_ref, color=_COLORS["ref"], lw=0.8, label="reference")
                 ref_drawn = True
             label = ctrl.upper() + (" (DIVERGED)" if r.diverged else "")
-            ax_t.plot(r.t, r.y, color=_COLORS[ctrl], lw=0.6, label=label)
-            ax_e.plot(r.t, r.e, color=_COLORS[ctrl], lw=0.5, label=label)
+            ax_t.plot(r.t, r.y, color=_color(ctrl, controllers), lw=0.6, label=label)
+            ax_e.plot(r.t, r.e, color=_color(ctrl, controllers), lw=0.5, label=label)
             notes.append(f"{ctrl.upper()} RMSE {_fmt(o.metrics.get('rmse'), 2)}")
         ax_e.axvline(sc.t_settle, color="0.6", ls="--", lw=0.8)
         ax_t.set_ylabel("angle [deg]")
@@ -676,16 +694,17 @@ def _tracking_figure(plt: Any, idx: dict[tuple[str, str, str], RunOutcome], pres
     return fig
 
 
-def _load_step_figure(plt: Any, steps: list[RunOutcome], preset: str) -> Any:
+def _load_step_figure(plt: Any, steps: list[RunOutcome], preset: str,
+                      controllers: Sequence[str]) -> Any:
     """Fig. 9: tracking, error, disturbance estimate p̂ and ΔP around the load step."""
     fig, axes = plt.subplots(4, 1, figsize=(12, 10), sharex=True)
     r0 = steps[0].result
     assert r0 is not None
     axes[0].plot(r0.t, r0.y_ref, color=_COLORS["ref"], lw=0.8, label="reference")
-    for o in steps:
+    for o in sorted(steps, key=lambda o: controllers.index(o.spec.controller)):
         r = o.result
         assert r is not None
-        c = _COLORS.get(o.spec.controller, "tab:green")
+        c = _color(o.spec.controller, controllers)
         label = o.spec.controller.upper() + (" (DIVERGED)" if r.diverged else "")
         axes[0].plot(r.t, r.y, color=c, lw=0.6, label=label)
         axes[1].plot(r.t, r.e, color=c, lw=0.5, label=label)

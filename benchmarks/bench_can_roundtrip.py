@@ -152,4 +152,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    import stop_cleanly
+
+    raise SystemExit(stop_cleanly.run("bench_can_roundtrip", main))

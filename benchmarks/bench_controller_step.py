@@ -133,4 +133,7 @@ def main(n: int = 200_000) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 200_000)
+    import stop_cleanly
+
+    sys.exit(stop_cleanly.run(
+        "bench_controller_step", lambda: main(int(sys.argv[1]) if len(sys.argv) > 1 else 200_000)))

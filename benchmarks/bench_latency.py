@@ -15,7 +15,9 @@ is the spacing of consecutive sample stamps. Nothing is asserted: the script pri
 measured next to the targets (composed p99 <= 0.5 ms, no missed samples).
 
 Usage: ``./run.sh bench latency [--duration 60] [--executor events|single] [--only pam]``
-(``--duration 300`` for the 5-minute soak of the issue).
+(``--duration 300`` for the 5-minute soak of the issue). Ctrl-C or SIGTERM ends it between two
+executor steps: the graph's valves go to their safe state, the rows measured so far are
+printed, exit code 128 + the signal's number, no traceback.
 """
 
 from __future__ import annotations
@@ -89,11 +91,13 @@ def run_bare(layout: str, duration: float, executor_kind: str) -> dict:
     """Run the bare relay; returns latency [ms] samples and sample stamps [s]."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
 
+    from pam_control.launcher.graph import spin_once
     from pam_control.nodes.runtime import make_executor
 
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     samples: list[float] = []
     stamps: list[float] = []
     child = None
@@ -109,12 +113,12 @@ def run_bare(layout: str, duration: float, executor_kind: str) -> dict:
                 start_new_session=True)
             deadline = time.monotonic() + 20
             while not samples and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+                spin_once(executor)
             samples.clear()
             stamps.clear()
         end = time.monotonic() + duration
         while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
+            spin_once(executor)
     finally:
         if child is not None:
             os.killpg(child.pid, signal.SIGINT)
@@ -182,17 +186,26 @@ def main() -> int:
     if a.role == "controller":
         child_controller(a.executor)
         return 0
-    rows = []
+    from pam_control.launcher.graph import install_stop_handlers, stop_signal_of
+
+    install_stop_handlers()
+    rows: list[str] = []
     print(f"bench_latency: {a.duration:.0f} s per run, executor {a.executor}, "
           f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, "
           f"distro {os.environ.get('PAM_ROS_DISTRO', '?')}", flush=True)
-    for layout in a.layouts.split(","):
-        if a.only in (None, "bare"):
-            rows.append(report(f"bare {layout}", run_bare(layout, a.duration, a.executor)))
+    runs = [(kind, layout) for layout in a.layouts.split(",") for kind in ("bare", "pam")
+            if a.only in (None, kind)]
+    try:
+        for kind, layout in runs:
+            run_one = run_bare if kind == "bare" else run_pam
+            rows.append(report(f"{kind} {layout}", run_one(layout, a.duration, a.executor)))
             print(rows[-1], flush=True)
-        if a.only in (None, "pam"):
-            rows.append(report(f"pam {layout}", run_pam(layout, a.duration, a.executor)))
-            print(rows[-1], flush=True)
+    except KeyboardInterrupt as exc:
+        signum = stop_signal_of(exc)
+        print(f"bench_latency: stopped by {signal.Signals(signum).name} after {len(rows)} of "
+              f"{len(runs)} runs" + ("; measured:\n" + "\n".join(rows) if rows else ""),
+              flush=True)
+        return 128 + signum
     print("\ntarget: pam composed latency p99 <= 0.5 ms, 0 missed samples\n" + "\n".join(rows))
     return 0
 

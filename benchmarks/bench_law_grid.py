@@ -40,7 +40,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -50,6 +49,7 @@ from pam_control.core.controllers import make_afsmc, make_smc
 from pam_control.core.delay_comp import make_afsmc_dc, make_smc_dc
 from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
 from pam_control.core.trajectories import make_trajectory
+from pam_control.experiments.offline import map_in_processes
 from pam_control.experiments.scenarios import LATENCY_S, SINE_AMPLITUDE_DEG
 from pam_control.rig.physics import RigModel
 from pam_control.rig.presets import load_preset
@@ -272,8 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             if (i + 1) % 200 == 0:
                 print(f"  {i + 1}/{len(tasks)} runs, {time.perf_counter() - t0:.0f} s", flush=True)
     else:
-        with ProcessPoolExecutor(max_workers=a.jobs) as pool:
-            runs = list(pool.map(run_one, tasks, chunksize=8))
+        runs = list(map_in_processes(run_one, tasks, a.jobs, chunksize=8))
     wall = time.perf_counter() - t0
     rows, counts = assess(runs)
     header = (f"# Law grid ({'quick' if a.quick else 'full'}): {len(grid)} cells, seeds "
@@ -290,4 +289,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    import stop_cleanly
+
+    sys.exit(stop_cleanly.run("bench_law_grid", main))

@@ -78,4 +78,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    import stop_cleanly
+
+    sys.exit(stop_cleanly.run("bench_reentry_chain", main))

@@ -32,7 +32,9 @@ after the window): they are printed under the table and kept in the JSON. Nothin
 asserted; the issue's targets are printed next to the measurements.
 
 Usage: ``./run.sh bench scale [--duration 60] [--joints 1,2,4,8] [--layouts one_proc,per_joint]
-[--json out/bench_scale.json]``.
+[--json out/bench_scale.json]``. Ctrl-C or SIGTERM stops the case in progress (its workers
+put their valves in the safe state), prints and writes the cases measured so far (JSON
+``"interrupted": true``) and exits with 128 + the signal's number, without a traceback.
 """
 
 from __future__ import annotations
@@ -512,21 +514,34 @@ def main() -> int:
           f"executor {a.executor}, ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, "
           f"distro {os.environ.get('PAM_ROS_DISTRO', '?')}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
+    from pam_control.launcher.graph import stop_signal_of
+
+    for sig in (signal.SIGINT, signal.SIGTERM):  # a stop ends the case, then reports
+        signal.signal(sig, _raise_stop)
     rows: list[dict[str, Any]] = []
     failed: set[str] = set()
+    stopped = None
     with tempfile.TemporaryDirectory(prefix="bench_scale_") as tmpdir:
-        for n in counts:
-            for layout in layouts:
-                if layout in failed:
-                    continue
-                for kind in kinds:
-                    row = run_case(kind, layout, n, a, Path(tmpdir))
-                    rows.append(row)
-                    print(ss.format_table([row]).splitlines()[1], flush=True)
-                    reason = ss.failure_reason(row)
-                    if reason and kind == "pam" and not explicit:
-                        print(f"  {layout} fails at N={n}: {reason}; no larger N", flush=True)
-                        failed.add(layout)
+        try:
+            for n in counts:
+                for layout in layouts:
+                    if layout in failed:
+                        continue
+                    for kind in kinds:
+                        row = run_case(kind, layout, n, a, Path(tmpdir))
+                        rows.append(row)
+                        print(ss.format_table([row]).splitlines()[1], flush=True)
+                        reason = ss.failure_reason(row)
+                        if reason and kind == "pam" and not explicit:
+                            print(f"  {layout} fails at N={n}: {reason}; no larger N",
+                                  flush=True)
+                            failed.add(layout)
+        except KeyboardInterrupt as exc:  # the case's workers were stopped by run_case
+            stopped = stop_signal_of(exc)
+            print(f"\nbench_scale: stopped by {signal.Signals(stopped).name} after "
+                  f"{len(rows)} cases; the case in progress is not reported", flush=True)
+    if not rows:
+        return 128 + stopped if stopped else 1
     print("\n" + ss.format_table(rows))
     print("\ntargets (issue 13):\n" + "\n".join(targets(rows)))
     for r in rows:
@@ -538,9 +553,14 @@ def main() -> int:
     out = Path(a.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"duration_s": a.duration, "executor": a.executor,
-                               "cpus": os.cpu_count(), "rows": rows}, indent=1, default=str))
+                               "cpus": os.cpu_count(), "interrupted": stopped is not None,
+                               "rows": rows}, indent=1, default=str))
     print(f"\nwritten {out}")
-    return 0
+    return 128 + stopped if stopped else 0
+
+
+def _raise_stop(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")  # the text stop_signal_of reads
 
 
 if __name__ == "__main__":

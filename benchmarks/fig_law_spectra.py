@@ -83,4 +83,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    import stop_cleanly
+
+    sys.exit(stop_cleanly.run("fig_law_spectra", main))

@@ -38,6 +38,7 @@ from pam_control.experiments.scenarios import (
     make_runs,
     select_scenarios,
 )
+from pam_control.launcher.graph import stop_signal_of
 
 __all__ = ["QUICK_DURATION_S", "build_parser", "main", "run_graph"]
 
@@ -127,19 +128,7 @@ def run_graph(
 
 
 def _raise_stop(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
-def _stop_signal(exc: KeyboardInterrupt) -> int:
-    """Return the number of the signal behind ``exc``.
-
-    ``signal N`` comes from :func:`_raise_stop` or the graph's spin loop; Python's own Ctrl-C
-    handler gives no text (SIGINT).
-    """
-    text = str(exc)
-    if text.startswith("signal ") and text[7:].isdigit():
-        return int(text[7:])
-    return int(signal.SIGINT)
+    raise KeyboardInterrupt(f"signal {signum}")  # the text stop_signal_of reads
 
 
 def _progress(stream: Any, done: list[int] | None = None
@@ -255,7 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         outcomes, graph_outcomes, wall = _run_both(args, specs, settings, log, done)
     except KeyboardInterrupt as exc:
-        signum = _stop_signal(exc)
+        signum = stop_signal_of(exc)
         print(f"experiments: stopped by {signal.Signals(signum).name} after {done[0]} of "
               f"{total} runs; nothing written", file=log)
         return 128 + signum

@@ -18,7 +18,7 @@ import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +35,7 @@ __all__ = [
     "build_rig",
     "evaluate",
     "load_step_mass",
+    "map_in_processes",
     "run_all",
     "run_spec",
 ]
@@ -331,20 +332,32 @@ def run_all(
         return outcomes
     if preset_loader is not None:
         raise ValueError("preset_loader: only supported with jobs=1")
+    for out in map_in_processes(_run_spec_worker, [(s, keep_signals) for s in specs], jobs):
+        outcomes.append(out)
+        if progress is not None:
+            progress(out)
+    return outcomes
+
+
+def map_in_processes(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int,
+                     chunksize: int = 1) -> Iterator[Any]:
+    """Yield ``fn(item)`` for every item, in order, computed in ``jobs`` worker processes.
+
+    Interrupted (Ctrl-C, a stop signal turned into ``KeyboardInterrupt``, the consumer leaving
+    early) or with a worker dead, it ends the workers at once instead of after the queued work
+    and passes the exception on (``BrokenProcessPool`` for a dead worker). The workers ignore
+    SIGINT: a terminal's Ctrl-C reaches the whole process group, and only the main process acts
+    on it.
+    """
     pool = ProcessPoolExecutor(max_workers=jobs, initializer=_worker_ignores_sigint)
     try:
-        for out in pool.map(_run_spec_worker, [(s, keep_signals) for s in specs]):
-            outcomes.append(out)
-            if progress is not None:
-                progress(out)
+        yield from pool.map(fn, items, chunksize=chunksize)
     except BaseException:
-        # Interrupted (or a worker died): end the workers now rather than after the grid.
         for child in multiprocessing.active_children():
             child.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
-    return outcomes
 
 
 def _worker_ignores_sigint() -> None:

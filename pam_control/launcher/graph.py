@@ -66,6 +66,18 @@ def install_stop_handlers() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+def stop_signal_of(exc: BaseException) -> int:
+    """Return the number of the signal behind a stop's ``KeyboardInterrupt``.
+
+    :func:`spin_once` (and the experiments' offline handler) raise it with the text
+    ``signal N``; Python's own Ctrl-C handler gives no text: SIGINT.
+    """
+    text = str(exc)
+    if text.startswith("signal ") and text[7:].isdigit():
+        return int(text[7:])
+    return int(signal.SIGINT)
+
+
 def spin_once(executor: Any, timeout: float = 0.05) -> None:
     """One executor step; raise ``KeyboardInterrupt`` if a stop signal has arrived."""
     if not _stop_signal:

@@ -1,0 +1,61 @@
+"""Issue 13, runs end cleanly: a stopped benchmark ends at once, with a line and 128 + N.
+
+Before, Ctrl-C printed a ``KeyboardInterrupt`` traceback (``bench_controller_step``,
+``bench_law_grid``), an opaque pybind11 ``RuntimeError`` raised inside an rclpy callback
+(``bench_latency``), and ``bench_law_grid --jobs 2`` ran its queued work for seconds first.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from pam_test_utils import REPO, wait_until
+
+
+def _start(script: str, *args: str, log) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, f"benchmarks/{script}", *args], cwd=REPO, env=env,
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+@pytest.mark.parametrize(("script", "args", "started", "sig", "code", "line"), [
+    ("bench_controller_step.py", (), "timer+call overhead", signal.SIGINT, 130,
+     "bench_controller_step: stopped by SIGINT; nothing reported"),
+    ("bench_law_grid.py", ("--quick", "--jobs", "2", "--out", "{tmp}/grid"), "runs of 20 s",
+     signal.SIGINT, 130, "bench_law_grid: stopped by SIGINT; nothing reported"),
+    ("bench_law_grid.py", ("--quick", "--jobs", "2", "--out", "{tmp}/grid"), "runs of 20 s",
+     signal.SIGTERM, 143, "bench_law_grid: stopped by SIGTERM; nothing reported"),
+    ("bench_latency.py", ("--only", "bare", "--layouts", "composed", "--duration", "60"),
+     "bench_latency: 60 s per run", signal.SIGINT, 130,
+     "bench_latency: stopped by SIGINT after 0 of 1 runs"),
+])
+def test_a_stopped_benchmark_ends_with_a_line_and_no_traceback(
+        tmp_path, script: str, args: tuple[str, ...], started: str, sig: int, code: int,
+        line: str) -> None:
+    log_path = tmp_path / "out.txt"
+    with open(log_path, "w+b") as log:
+        proc = _start(script, *(a.format(tmp=tmp_path) for a in args), log=log)
+        try:
+            assert wait_until(lambda: started in log_path.read_text(), timeout=60.0), \
+                log_path.read_text()
+            time.sleep(2.0)  # into the measurement (rclpy spinning, workers busy)
+            os.killpg(proc.pid, sig)  # what a terminal's Ctrl-C or a process manager does
+            rc = proc.wait(timeout=15.0)
+            with pytest.raises(ProcessLookupError):  # no worker outlives the benchmark
+                os.killpg(proc.pid, 0)
+        finally:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait(timeout=10.0)
+    text = log_path.read_text()
+    assert rc == code, text
+    assert line in text, text
+    assert "Traceback" not in text, text
+    assert not list(tmp_path.glob("grid*")), "a stopped grid wrote its results"

@@ -514,10 +514,10 @@ def main() -> int:
           f"executor {a.executor}, ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, "
           f"distro {os.environ.get('PAM_ROS_DISTRO', '?')}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
-    from pam_control.launcher.graph import stop_signal_of
+    from pam_control.launcher.graph import raise_stop, stop_signal_of
 
     for sig in (signal.SIGINT, signal.SIGTERM):  # a stop ends the case, then reports
-        signal.signal(sig, _raise_stop)
+        signal.signal(sig, raise_stop)
     rows: list[dict[str, Any]] = []
     failed: set[str] = set()
     stopped = None
@@ -557,10 +557,6 @@ def main() -> int:
                                "rows": rows}, indent=1, default=str))
     print(f"\nwritten {out}")
     return 128 + stopped if stopped else 0
-
-
-def _raise_stop(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")  # the text stop_signal_of reads
 
 
 if __name__ == "__main__":

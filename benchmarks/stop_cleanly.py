@@ -12,20 +12,15 @@ import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pam_control.launcher.graph import stop_signal_of  # noqa: E402
-
-
-def _raise_stop(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")  # the text stop_signal_of reads
+from pam_control.launcher.graph import raise_stop, stop_signal_of  # noqa: E402
 
 
 def run(name: str, main: Callable[[], int | None]) -> int:
     """Run ``main``; return its exit code, or 128 + N after a stop by signal N."""
-    signal.signal(signal.SIGTERM, _raise_stop)
+    signal.signal(signal.SIGTERM, raise_stop)
     try:
         return main() or 0
     except KeyboardInterrupt as exc:

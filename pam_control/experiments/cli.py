@@ -38,7 +38,7 @@ from pam_control.experiments.scenarios import (
     make_runs,
     select_scenarios,
 )
-from pam_control.launcher.graph import stop_signal_of
+from pam_control.launcher.graph import raise_stop, stop_signal_of
 
 __all__ = ["QUICK_DURATION_S", "build_parser", "main", "run_graph"]
 
@@ -125,10 +125,6 @@ def run_graph(
         if progress is not None:
             progress(out)
     return outcomes
-
-
-def _raise_stop(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")  # the text stop_signal_of reads
 
 
 def _progress(stream: Any, done: list[int] | None = None
@@ -238,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     specs, settings = _runs(parser, args)
     log = sys.stderr
-    previous = {s: signal.signal(s, _raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     done = [0]
     total = len(specs) * (2 if args.mode == "graph" else 1)
     try:

@@ -9,6 +9,7 @@ nodes, the executor) is :func:`pam_control.launcher.identify.main`.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -18,6 +19,7 @@ from pam_control.core.params import describe_specs
 from pam_control.core.units import DEG_PER_RAD
 from pam_control.identify.design import ABORTED, Experiment
 from pam_control.identify.params import IDENTIFY_PARAMS, analysis_config, experiment_config
+from pam_control.launcher.graph import raise_stop, stop_signal_of
 
 __all__ = ["DESCRIPTION", "OFFLINE_LATENCY", "Options", "parse_args", "rig_description",
            "run_offline", "usage"]
@@ -105,7 +107,8 @@ def usage() -> str:
         "                      simulated time (0.3 ms latency); -p / --params-file apply\n"
         "  --namespace NS      namespace of the nodes started here (default: ROS args, /pam\n"
         "                      with --fake-rig)\n\n"
-        "Exit code 0: model written; 1: experiment or model rejected; 2: start-up error.\n\n"
+        "Exit code 0: model written; 1: experiment or model rejected (or stopped); 2: start-up "
+        "error; --offline stopped by a signal N: 128 + N.\n\n"
         "Parameters (-p name:=value after --ros-args, or --params-file):\n"
         + describe_specs(IDENTIFY_PARAMS))
 
@@ -131,14 +134,33 @@ def run_offline(preset: str, rig_seed: int, ros_args: Sequence[str]) -> int:
         print(f"identify: {exc}", file=sys.stderr)
         return 2
     pressures: list[tuple[float, float]] = []
-    exp = run_experiment(Experiment(experiment_config(values)), model,
-                         latency=OFFLINE_LATENCY, pressures=pressures)
-    started = time.monotonic()
-    result = None
-    if exp.phase != ABORTED:
-        quantum = quantum_deg(model)
-        result = identify(dataset_of(exp, quantum, pressures), analysis_config(values, quantum))
-    extra = {"pressures": len(pressures), "analysis_s": time.monotonic() - started,
-             "latency_s": OFFLINE_LATENCY}
-    return finish(exp, result, values["output.dir"], values["output.params_file"] or None,
-                  f"offline rig model {preset} (seed {rig_seed})", extra)
+    late: list[int] = []
+    previous = {s: signal.signal(s, raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        exp = run_experiment(Experiment(experiment_config(values)), model,
+                             latency=OFFLINE_LATENCY, pressures=pressures)
+        started = time.monotonic()
+        result = None
+        if exp.phase != ABORTED:
+            quantum = quantum_deg(model)
+            result = identify(dataset_of(exp, quantum, pressures),
+                              analysis_config(values, quantum))
+        extra = {"pressures": len(pressures), "analysis_s": time.monotonic() - started,
+                 "latency_s": OFFLINE_LATENCY}
+        for s in previous:  # the outputs are written whole: a stop now waits for them
+            signal.signal(s, lambda signum, frame: late.append(signum))
+        code = finish(exp, result, values["output.dir"], values["output.params_file"] or None,
+                      f"offline rig model {preset} (seed {rig_seed})", extra)
+    except KeyboardInterrupt as exc:
+        signum = stop_signal_of(exc)
+        print(f"identify: stopped by {signal.Signals(signum).name} during the experiment or its "
+              "analysis; nothing written", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if late:
+        print(f"identify: {signal.Signals(late[0]).name} came while the outputs were written; "
+              "they are complete", file=sys.stderr)
+        return 128 + late[0]
+    return code

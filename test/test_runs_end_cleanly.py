@@ -1,8 +1,10 @@
-"""Issue 13, runs end cleanly: a stopped benchmark ends at once, with a line and 128 + N.
+"""Issue 13, runs end cleanly: a stopped benchmark or offline identification ends at once.
 
-Before, Ctrl-C printed a ``KeyboardInterrupt`` traceback (``bench_controller_step``,
-``bench_law_grid``), an opaque pybind11 ``RuntimeError`` raised inside an rclpy callback
+One line, exit code 128 + N, no traceback, no worker left, nothing half written. Before,
+Ctrl-C printed a ``KeyboardInterrupt`` traceback (``bench_controller_step``, ``bench_law_grid``,
+``identify --offline``), an opaque pybind11 ``RuntimeError`` raised inside an rclpy callback
 (``bench_latency``), and ``bench_law_grid --jobs 2`` ran its queued work for seconds first.
+(``experiments``: ``test_experiments.py``; bringup and the nodes: ``test_graph.py``.)
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ from pam_test_utils import REPO, wait_until
 
 
 def _start(script: str, *args: str, log) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, f"benchmarks/{script}", *args], cwd=REPO, env=env,
+    env = {**os.environ, "PYTHONUNBUFFERED": "1",
+           "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    cmd = ["-m", script] if script.startswith("pam_control.") else [f"benchmarks/{script}"]
+    return subprocess.Popen([sys.executable, *cmd, *args], cwd=REPO, env=env,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
@@ -33,8 +37,11 @@ def _start(script: str, *args: str, log) -> subprocess.Popen:
     ("bench_latency.py", ("--only", "bare", "--layouts", "composed", "--duration", "60"),
      "bench_latency: 60 s per run", signal.SIGINT, 130,
      "bench_latency: stopped by SIGINT after 0 of 1 runs"),
+    ("pam_control.launcher.identify", ("--offline", "--ros-args", "-p",
+                                       "output.dir:={tmp}/grid"),
+     "", signal.SIGTERM, 143, "identify: stopped by SIGTERM during the experiment"),
 ])
-def test_a_stopped_benchmark_ends_with_a_line_and_no_traceback(
+def test_a_stopped_run_ends_with_a_line_and_no_traceback(
         tmp_path, script: str, args: tuple[str, ...], started: str, sig: int, code: int,
         line: str) -> None:
     log_path = tmp_path / "out.txt"
@@ -43,7 +50,8 @@ def test_a_stopped_benchmark_ends_with_a_line_and_no_traceback(
         try:
             assert wait_until(lambda: started in log_path.read_text(), timeout=60.0), \
                 log_path.read_text()
-            time.sleep(2.0)  # into the measurement (rclpy spinning, workers busy)
+            time.sleep(2.0)  # into the measurement (rclpy spinning, workers busy; identify
+            # prints nothing before it ends: 2 s is inside its ~10 s experiment and analysis)
             os.killpg(proc.pid, sig)  # what a terminal's Ctrl-C or a process manager does
             rc = proc.wait(timeout=15.0)
             with pytest.raises(ProcessLookupError):  # no worker outlives the benchmark

@@ -267,7 +267,8 @@ def test_samples_that_queued_while_the_node_was_busy_are_all_recorded(
     def publish(k: int) -> None:
         msg = JointState(name=["pam_joint"], position=[0.0])
         stamp = t0 + k * 5_000_000
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        from pam_control.nodes.qos import set_stamp  # rclpy: imported lazily
+        set_stamp(msg.header.stamp, stamp)
         sensor.publish(msg)
 
     try:

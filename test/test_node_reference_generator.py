@@ -129,7 +129,8 @@ class SimJoint:
             self.y += (ref - self.y) * (1.0 - math.exp(-dt / self.TAU))
         self.v = (self.y - y_old) / dt
         self.msg.position[0], self.msg.velocity[0] = self.y, self.v
-        self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(now, 1_000_000_000)
+        from pam_control.nodes.qos import set_stamp  # rclpy: imported lazily
+        set_stamp(self.msg.header.stamp, now)
         self.pub.publish(self.msg)
 
 
@@ -140,7 +141,8 @@ def make_trajectory_msg(points, stamp_ns: int = 0, joint: str = JOINT, velocitie
 
     msg = JointTrajectory()
     msg.joint_names = [joint]
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    from pam_control.nodes.qos import set_stamp  # rclpy: imported lazily
+    set_stamp(msg.header.stamp, stamp_ns)
     for i, (t, p) in enumerate(points):
         ns = round(t * 1e9)
         point = JointTrajectoryPoint(positions=[p], time_from_start=Duration(

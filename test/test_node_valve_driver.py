@@ -163,7 +163,8 @@ class Rig:
         msg = self.FluidPressure()
         ns = self.node.get_clock().now().nanoseconds - int(age * 1e9)
         ns = ns if stamp_ns is None else stamp_ns
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        from pam_control.nodes.qos import set_stamp  # rclpy: imported lazily
+        set_stamp(msg.header.stamp, ns)
         msg.fluid_pressure = p1_abs
         (pub or self.pub).publish(msg)
 

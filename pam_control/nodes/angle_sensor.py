@@ -51,7 +51,7 @@ from pam_control.nodes.can_params import (
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, set_stamp, steady_clock
 from pam_control.nodes.runtime import run_node
 
 __all__ = ["MISS_KINDS", "PARAMS", "RAD_PER_COUNT", "AngleSensor", "main"]
@@ -133,7 +133,7 @@ class AngleSensor(ReleasingLifecycleNode):
             return
         msg = self._msg
         msg.position[0], msg.velocity[0] = sample
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        set_stamp(msg.header.stamp, stamp_ns)
         self._pub.publish(msg)
 
     def _report(self, miss: Miss) -> None:

@@ -31,7 +31,7 @@ from pam_control.core.params import ParamSpec
 from pam_control.nodes.can_params import can_config, can_param_specs, open_can_bus
 from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_STREAM, steady_clock
+from pam_control.nodes.qos import QOS_STREAM, set_stamp, steady_clock
 from pam_control.nodes.runtime import run_node
 from pam_control.rig.cosim import RealtimeRig
 from pam_control.rig.physics import RigModel
@@ -165,7 +165,7 @@ class FakeHardware(Node):
         s = self.rig.true_state(at=mono)
         ros_ns += round((float(s["t"]) - self.rig.model_time(mono)) * 1e9)
         m = self._msg
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ros_ns, 1_000_000_000)
+        set_stamp(m.header.stamp, ros_ns)
         m.position[0], m.velocity[0] = s["theta"], s["omega"]
         self._pub.publish(m)
 

@@ -26,17 +26,13 @@ from pam_control.identify.params import IDENTIFY_PARAMS, cross_check
 from pam_control.identify.session import Session
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, stamp_to_ns, steady_clock
 
 __all__ = ["Identify", "NODE_NAME", "PARAMS"]
 
 PARAMS = IDENTIFY_PARAMS
 SUPERVISION_PERIOD = 0.05
 """Period [s] of the check that samples keep arriving."""
-
-
-def _stamp_ns(msg: Any) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 NODE_NAME = "identify"
@@ -66,11 +62,13 @@ class Identify(Node):
         if self._params["analysis.use_pressures"]:
             self._psubs = [self.create_subscription(
                 FluidPressure, f"valve/muscle_{i}/pressure",
-                lambda m, i=i: self.session.pressure(_stamp_ns(m), i, m.fluid_pressure),
+                lambda m, i=i: self.session.pressure(
+                    stamp_to_ns(m.header.stamp), i, m.fluid_pressure),
                 QOS_STREAM) for i in (1, 2)]
         self._ssub = self.create_subscription(
             FluidPressure, "valve/applied",
-            lambda m: self.session.applied_command(_stamp_ns(m), m.fluid_pressure), QOS_STREAM)
+            lambda m: self.session.applied_command(stamp_to_ns(m.header.stamp), m.fluid_pressure),
+            QOS_STREAM)
         self._timer = self.create_timer(SUPERVISION_PERIOD, self._supervise,
                                         clock=steady_clock())
         self._diag = Diagnostics(self, self._fill)
@@ -93,7 +91,7 @@ class Identify(Node):
             cfg = s.experiment.cfg
             self.get_logger().info(f"valve driver connected: starting ({cfg.duration:g} s "
                                    f"of excitation, envelope +/-{cfg.envelope:.1f} deg)")
-        p1_abs = s.sample(msg.name, msg.position, _stamp_ns(msg), time.monotonic())
+        p1_abs = s.sample(msg.name, msg.position, stamp_to_ns(msg.header.stamp), time.monotonic())
         if p1_abs is None:
             return
         self._msg.header.stamp = msg.header.stamp

@@ -37,6 +37,11 @@ def stamp_to_ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def set_stamp(stamp: Any, ns: int) -> None:
+    """Integer nanoseconds -> ``builtin_interfaces/Time`` ``stamp``, in place."""
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
 def now_ns(node: Node) -> int:
     """Return the node's ROS clock (system time unless use_sim_time) in nanoseconds."""
     return node.get_clock().now().nanoseconds

@@ -46,7 +46,7 @@ from pam_control.nodes.can_params import can_config, can_config_error, can_param
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, set_stamp, steady_clock
 from pam_control.nodes.runtime import run_node
 
 DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command (ambient + P0 "
@@ -176,9 +176,8 @@ class ValveDriver(ReleasingLifecycleNode):
 
     def publish_pressures(self, stamp_ns: int, p1: float, p2: float) -> None:
         """Publish ``valve/muscle_1/pressure``, ``valve/muscle_2/pressure`` (absolute)."""
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         for name, m, gauge in zip(MEASURED, self._pr_msgs, (p1, p2), strict=True):
-            m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+            set_stamp(m.header.stamp, stamp_ns)
             m.fluid_pressure = self._ambient + gauge
             self._out[name].publish(m)
 

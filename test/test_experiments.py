@@ -136,6 +136,19 @@ def _cli_json(tmp_path, *extra: str) -> dict:
     return json.loads(text)
 
 
+@pytest.mark.parametrize("name", ["sine-1-load", "mixed-0.8-load"])
+def test_rig_matched_law_on_the_slow_rig_beats_the_papers_rig(name: str) -> None:
+    """Issue 9 on the third rig, on its *identified* model, at or below the paper's rig.
+
+    Sine 1 Hz with 5 kg was 3.77 deg against the paper's 3.48 while the identification
+    under-excited the rig (9.4 of the designed 18 deg).
+    """
+    out = run_spec(RunSpec(select_scenarios(name)[0], "rh_afsmc", "slow"))
+    paper = out.spec.scenario.paper_rmse["afsmc"]
+    assert not out.metrics["diverged"] and out.metrics["saturation"] <= 0.01
+    assert out.metrics["rmse"] <= paper
+
+
 def test_json_schema(tmp_path) -> None:
     doc = _cli_json(tmp_path)
     report.validate_results(doc)

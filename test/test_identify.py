@@ -362,6 +362,22 @@ def test_amplitude_is_designed_for_the_envelope() -> None:
         Experiment(ExperimentConfig()).step(0.0, math.nan)
 
 
+@pytest.mark.parametrize(("preset", "rounds", "amplitude"), [
+    ("paper", 1, (7.0, 8.5)),        # the prior is this rig: one small correction
+    ("realistic", 2, (21.4, 21.5)),  # held back once (3 x), the follow-up pilot keeps it
+    ("slow", None, (25.0, 30.0)),    # held back: 3 x gave a third of the design's peak
+])
+def test_a_held_back_pilot_correction_is_followed_by_another_pilot(
+        preset: str, rounds: int | None, amplitude: tuple[float, float]) -> None:
+    """One capped correction left ``slow`` at 9.4 deg of the designed 18 deg peak (21.46 kPa)."""
+    exp, _ = _offline(preset, duration=30.0)
+    assert exp.phase == DONE, exp.message
+    peak = float(np.max(np.abs(np.asarray(exp.record.y)[exp.excitation_slice()] - exp.y0)))
+    assert 0.6 * 0.6 * 30.0 <= peak <= 30.0  # within 60 % of the designed 18 deg, inside
+    assert amplitude[0] <= exp.amplitude <= amplitude[1]
+    assert exp.pilot_rounds == rounds if rounds else exp.pilot_rounds >= 2
+
+
 def test_offline_command_line_writes_the_same_outputs(tmp_path) -> None:
     """``identify --offline``: the experiment and analysis without ROS, same files."""
     from pam_control.launcher.identify import main

@@ -8,8 +8,10 @@ must not diverge and keep the RMSE after settling below 5 deg.
 With :data:`~pam_control.core.rh_smc.ROBUST_SETTINGS` (the settings the identify tool
 recommends for a model that may be this far off) every corner holds. The tracking defaults
 do not: with the model's gain at x0.6 (the law then pushes 1.7 times too hard) they diverge
-in 2 of the 8 corners on ``realistic`` (with the dead time x0.5) and on ``slow`` (with the
-lag x1.5); the test pins that down too, so a change of the defaults shows up here.
+in 2 of the 8 corners on ``realistic`` (with the dead time x0.5); the test pins that down
+too, so a change of the defaults shows up here. On ``slow`` they hold all 8 (RMSE 1.3-3.3
+deg) since its identification excites the joint fully (a follow-up pilot); on the model of
+the under-excited experiment before they diverged in 2 (with the lag x1.5).
 """
 
 from __future__ import annotations

@@ -284,7 +284,7 @@ def robustness_report(a: Sequence[float], b: Sequence[float], dead_time: float,
         advice = ("Neither setting is stable over the whole uncertainty grid: check the "
                   "identification (validation fit, dead time) before running on the rig.")
     caveat = ("This check is linear: friction, backlash and the adaptive part are not in it. "
-              "Offline on the `realistic` and `slow` rigs the defaults diverged when the model's "
+              "Offline on the `realistic` rig the defaults diverged when the model's "
               "gain was 0.6 times the true one, the robust settings did not "
               "(`test/test_rig_matched_robustness.py`): if the identified gain is uncertain "
               "by that much, start with the robust settings.")

@@ -20,11 +20,17 @@ Phases
               A_{min}, A_{max}\Big),
 
     unless ``amplitude`` is set explicitly. After the first ``pilot_time`` of excitation the
-    designed amplitude is corrected once with the peak the *rig* actually showed,
+    designed amplitude is corrected with the peak the *rig* actually showed,
     :math:`A \leftarrow \mathrm{clip}(A\,\rho(E - |y_0|)/(1.5\,\max|y - y_0|), A_{min},
     A_{max})`, at most 3 A: a slower or stiffer rig than the prior (regulator lag, friction)
     is excited harder, a more responsive one more gently (1.5: a longer record reaches a
-    higher peak, and friction and backlash make the response grow faster than A).
+    higher peak, and friction and backlash make the response grow faster than A). A
+    correction that the 3 A bound held back (below :math:`A_{max}`) is checked by another
+    ``pilot_time`` at the new amplitude and raised again the same way (never lowered: the
+    first pilot found the amplitude too small already), up to 3 corrections:
+    one capped step left a rig 3-10 times less responsive than the prior at a third of the
+    designed peak (the ``slow`` preset: 9.4 of 18 deg), while an uncapped single step took a
+    rig whose response grows faster than A out of the envelope (``realistic``: 29.9 deg).
 
     The record must be one regular stretch of samples: two consecutive stamps more than
     ``max_gap`` apart, or a stamp not after the last (a stall of the machine the samples
@@ -57,8 +63,11 @@ PHASES: tuple[str, ...] = (SETTLE, EXCITE, RAMP, DONE, ABORTED)
 PILOT_PEAK_FACTOR: float = 1.5
 """Peak of the whole record over the pilot's peak assumed by the amplitude correction."""
 PILOT_MAX_GAIN: float = 3.0
-"""Largest increase of the amplitude by the pilot correction (friction, backlash make the
+"""Largest increase of the amplitude by one pilot correction (friction, backlash make the
 response grow faster than the amplitude)."""
+PILOT_ROUNDS: int = 3
+"""Most pilot corrections: a correction held back by :data:`PILOT_MAX_GAIN` (the rig wanted
+more and ``max_amplitude`` allowed it) is followed by another pilot at the new amplitude."""
 REST_WINDOW: float = 0.5
 """Window [s] at the end of ``settle`` that gives the rest angle and the noise."""
 REST_STD: float = 0.2
@@ -219,6 +228,9 @@ class Experiment:
         """Amplitude of the pilot part (the prior model's design) [kPa]."""
         self._pilot_peak = 0.0
         self._pilot_pending = False
+        self._pilot_k0 = 0  # PRBS index where the current pilot window began
+        self.pilot_rounds = 0
+        """Pilot corrections made (at most :data:`PILOT_ROUNDS`)."""
         self.restarts = 0
         """Restarts of the excitation after a broken record (module docstring)."""
         self.notice = ""
@@ -333,8 +345,9 @@ class Experiment:
                        f"{cfg.max_restarts}); the samples before are not analysed")
         self._t_excite = t
         self._excite_index = len(self.record.t)
-        if self._pilot_pending:  # the pilot's peak starts over with its amplitude
+        if self._pilot_pending:  # the pilot starts over with its amplitude
             self.amplitude, self._pilot_peak = self.pilot_amplitude, 0.0
+            self._pilot_k0 = self.pilot_rounds = 0
 
     def _settle(self, t: float, y: float) -> float:
         cfg = self.cfg
@@ -369,15 +382,23 @@ class Experiment:
     def _pilot(self, k: int, y: float) -> None:
         cfg = self.cfg
         self._pilot_peak = max(self._pilot_peak, abs(y - self.y0))
-        if k * cfg.dt < cfg.pilot_time:
+        if (k - self._pilot_k0) * cfg.dt < cfg.pilot_time:
             return
         self._pilot_pending = False
+        self.pilot_rounds += 1
         room = cfg.envelope - abs(self.y0)
         if self._pilot_peak > 0.0:
-            scaled = self.amplitude * cfg.peak_fraction * room / (PILOT_PEAK_FACTOR
+            wanted = self.amplitude * cfg.peak_fraction * room / (PILOT_PEAK_FACTOR
                                                                   * self._pilot_peak)
-            scaled = min(scaled, PILOT_MAX_GAIN * self.amplitude)
-            self.amplitude = float(min(max(scaled, cfg.min_amplitude), cfg.max_amplitude))
+            scaled = min(wanted, PILOT_MAX_GAIN * self.amplitude)
+            scaled = float(min(max(scaled, cfg.min_amplitude), cfg.max_amplitude))
+            # a follow-up pilot only continues the held-back increase: the first one found
+            # the amplitude in use too small already
+            self.amplitude = scaled if self.pilot_rounds == 1 else max(self.amplitude, scaled)
+            held_back = wanted > scaled and self.amplitude < cfg.max_amplitude
+            room_left = (self._s.size - k) * cfg.dt > 2.0 * cfg.pilot_time
+            if held_back and room_left and self.pilot_rounds < PILOT_ROUNDS:
+                self._pilot_pending, self._pilot_peak, self._pilot_k0 = True, 0.0, k
 
     def _ramp_value(self, t: float) -> float:
         assert self._ramp is not None

@@ -28,9 +28,10 @@ Phases
     correction that the 3 A bound held back (below :math:`A_{max}`) is checked by another
     ``pilot_time`` at the new amplitude and raised again the same way (never lowered: the
     first pilot found the amplitude too small already), up to 3 corrections:
-    one capped step left a rig 3-10 times less responsive than the prior at a third of the
-    designed peak (the ``slow`` preset: 9.4 of 18 deg), while an uncapped single step took a
-    rig whose response grows faster than A out of the envelope (``realistic``: 29.9 deg).
+    one capped step left a rig that barely moves under the pilot's small amplitude (friction;
+    the ``slow`` preset: a 1.8 deg pilot peak where the ``paper`` rig shows 11.3) at half the
+    designed peak (9.4 of 18 deg), while an uncapped single step took a rig whose response
+    grows faster than A out of the envelope (``realistic``: 29.9 deg).
 
     The record must be one regular stretch of samples: two consecutive stamps more than
     ``max_gap`` apart, or a stamp not after the last (a stall of the machine the samples

@@ -186,7 +186,8 @@ def main() -> int:
     if a.role == "controller":
         child_controller(a.executor)
         return 0
-    from pam_control.launcher.graph import install_stop_handlers, stop_signal_of
+    from pam_control.launcher.graph import install_stop_handlers
+    from pam_control.stopping import stop_signal_of
 
     install_stop_handlers()
     rows: list[str] = []

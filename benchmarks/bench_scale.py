@@ -475,6 +475,27 @@ def targets(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def run_cases(counts: list[int], layouts: list[str], kinds: list[str], explicit: bool,
+              a: argparse.Namespace, tmp: Path, rows: list[dict[str, Any]]) -> None:
+    """Run every (N, layout, kind) case, appending its row to ``rows`` as it ends.
+
+    Without explicit ``--joints`` a layout whose pam case fails gets no larger N.
+    """
+    failed: set[str] = set()
+    for n in counts:
+        for layout in layouts:
+            if layout in failed:
+                continue
+            for kind in kinds:
+                row = run_case(kind, layout, n, a, tmp)
+                rows.append(row)
+                print(ss.format_table([row]).splitlines()[1], flush=True)
+                reason = ss.failure_reason(row)
+                if reason and kind == "pam" and not explicit:
+                    print(f"  {layout} fails at N={n}: {reason}; no larger N", flush=True)
+                    failed.add(layout)
+
+
 def main() -> int:
     """Run the cases and print the table."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -514,34 +535,20 @@ def main() -> int:
           f"executor {a.executor}, ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}, "
           f"distro {os.environ.get('PAM_ROS_DISTRO', '?')}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.2f}", flush=True)
-    from pam_control.launcher.graph import raise_stop, stop_signal_of
+    from pam_control.stopping import stop_raises, stop_signal_of
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # a stop ends the case, then reports
-        signal.signal(sig, raise_stop)
     rows: list[dict[str, Any]] = []
-    failed: set[str] = set()
     stopped = None
     with tempfile.TemporaryDirectory(prefix="bench_scale_") as tmpdir:
-        try:
-            for n in counts:
-                for layout in layouts:
-                    if layout in failed:
-                        continue
-                    for kind in kinds:
-                        row = run_case(kind, layout, n, a, Path(tmpdir))
-                        rows.append(row)
-                        print(ss.format_table([row]).splitlines()[1], flush=True)
-                        reason = ss.failure_reason(row)
-                        if reason and kind == "pam" and not explicit:
-                            print(f"  {layout} fails at N={n}: {reason}; no larger N",
-                                  flush=True)
-                            failed.add(layout)
-        except KeyboardInterrupt as exc:  # the case's workers were stopped by run_case
+        try:  # a stop ends the case in progress (run_case stops its workers), then reports
+            with stop_raises():
+                run_cases(counts, layouts, kinds, explicit, a, Path(tmpdir), rows)
+        except KeyboardInterrupt as exc:
             stopped = stop_signal_of(exc)
             print(f"\nbench_scale: stopped by {signal.Signals(stopped).name} after "
                   f"{len(rows)} cases; the case in progress is not reported", flush=True)
-    if not rows:
-        return 128 + stopped if stopped else 1
+    if stopped is not None and not rows:
+        return 128 + stopped
     print("\n" + ss.format_table(rows))
     print("\ntargets (issue 13):\n" + "\n".join(targets(rows)))
     for r in rows:

@@ -15,14 +15,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pam_control.launcher.graph import raise_stop, stop_signal_of  # noqa: E402
+from pam_control.stopping import stop_raises, stop_signal_of  # noqa: E402
 
 
 def run(name: str, main: Callable[[], int | None]) -> int:
     """Run ``main``; return its exit code, or 128 + N after a stop by signal N."""
-    signal.signal(signal.SIGTERM, raise_stop)
     try:
-        return main() or 0
+        with stop_raises():
+            return main() or 0
     except KeyboardInterrupt as exc:
         signum = stop_signal_of(exc)
         print(f"{name}: stopped by {signal.Signals(signum).name}; nothing reported",

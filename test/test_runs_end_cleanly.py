@@ -67,3 +67,19 @@ def test_a_stopped_run_ends_with_a_line_and_no_traceback(
     assert line in text, text
     assert "Traceback" not in text, text
     assert not list(tmp_path.glob("grid*")), "a stopped grid wrote its results"
+
+
+def test_stop_signals_raise_or_wait_and_the_handlers_come_back() -> None:
+    from pam_control.stopping import deferred_stops, stop_raises, stop_signal_of
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt) as exc, stop_raises():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1.0)  # the handler runs before this returns
+    assert stop_signal_of(exc.value) == signal.SIGTERM
+    assert stop_signal_of(KeyboardInterrupt()) == signal.SIGINT  # Python's own Ctrl-C
+    with stop_raises(), deferred_stops() as late:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+    assert late == [signal.SIGTERM]
+    assert signal.getsignal(signal.SIGTERM) is before

@@ -38,7 +38,7 @@ from pam_control.experiments.scenarios import (
     make_runs,
     select_scenarios,
 )
-from pam_control.launcher.graph import raise_stop, stop_signal_of
+from pam_control.stopping import stop_raises, stop_signal_of
 
 __all__ = ["QUICK_DURATION_S", "build_parser", "main", "run_graph"]
 
@@ -234,11 +234,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     specs, settings = _runs(parser, args)
     log = sys.stderr
-    previous = {s: signal.signal(s, raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     done = [0]
     total = len(specs) * (2 if args.mode == "graph" else 1)
     try:
-        outcomes, graph_outcomes, wall = _run_both(args, specs, settings, log, done)
+        with stop_raises():
+            outcomes, graph_outcomes, wall = _run_both(args, specs, settings, log, done)
     except KeyboardInterrupt as exc:
         signum = stop_signal_of(exc)
         print(f"experiments: stopped by {signal.Signals(signum).name} after {done[0]} of "
@@ -248,9 +248,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"experiments: a worker process ended abruptly after {done[0]} of {total} runs "
               f"({exc}); nothing written", file=log)
         return 1
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     text = report.format_report(outcomes, wall_time=wall)
     if graph_outcomes is not None:
         text += "\nGraph mode (real time) against offline:\n\n"

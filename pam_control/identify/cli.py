@@ -19,7 +19,7 @@ from pam_control.core.params import describe_specs
 from pam_control.core.units import DEG_PER_RAD
 from pam_control.identify.design import ABORTED, Experiment
 from pam_control.identify.params import IDENTIFY_PARAMS, analysis_config, experiment_config
-from pam_control.launcher.graph import raise_stop, stop_signal_of
+from pam_control.stopping import deferred_stops, stop_raises, stop_signal_of
 
 __all__ = ["DESCRIPTION", "OFFLINE_LATENCY", "Options", "parse_args", "rig_description",
            "run_offline", "usage"]
@@ -134,31 +134,27 @@ def run_offline(preset: str, rig_seed: int, ros_args: Sequence[str]) -> int:
         print(f"identify: {exc}", file=sys.stderr)
         return 2
     pressures: list[tuple[float, float]] = []
-    late: list[int] = []
-    previous = {s: signal.signal(s, raise_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        exp = run_experiment(Experiment(experiment_config(values)), model,
-                             latency=OFFLINE_LATENCY, pressures=pressures)
-        started = time.monotonic()
-        result = None
-        if exp.phase != ABORTED:
-            quantum = quantum_deg(model)
-            result = identify(dataset_of(exp, quantum, pressures),
-                              analysis_config(values, quantum))
-        extra = {"pressures": len(pressures), "analysis_s": time.monotonic() - started,
-                 "latency_s": OFFLINE_LATENCY}
-        for s in previous:  # the outputs are written whole: a stop now waits for them
-            signal.signal(s, lambda signum, frame: late.append(signum))
-        code = finish(exp, result, values["output.dir"], values["output.params_file"] or None,
-                      f"offline rig model {preset} (seed {rig_seed})", extra)
+        with stop_raises():
+            exp = run_experiment(Experiment(experiment_config(values)), model,
+                                 latency=OFFLINE_LATENCY, pressures=pressures)
+            started = time.monotonic()
+            result = None
+            if exp.phase != ABORTED:
+                quantum = quantum_deg(model)
+                result = identify(dataset_of(exp, quantum, pressures),
+                                  analysis_config(values, quantum))
+            extra = {"pressures": len(pressures), "analysis_s": time.monotonic() - started,
+                     "latency_s": OFFLINE_LATENCY}
+            with deferred_stops() as late:  # the outputs are written whole
+                code = finish(exp, result, values["output.dir"],
+                              values["output.params_file"] or None,
+                              f"offline rig model {preset} (seed {rig_seed})", extra)
     except KeyboardInterrupt as exc:
         signum = stop_signal_of(exc)
         print(f"identify: stopped by {signal.Signals(signum).name} during the experiment or its "
               "analysis; nothing written", file=sys.stderr)
         return 128 + signum
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     if late:
         print(f"identify: {signal.Signals(late[0]).name} came while the outputs were written; "
               "they are complete", file=sys.stderr)

@@ -66,31 +66,11 @@ def install_stop_handlers() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def raise_stop(signum: int, frame: Any) -> None:
-    """Signal handler for plain-Python loops (no executor): raise the stop at once.
-
-    Raises
-    ------
-    KeyboardInterrupt
-        With the text ``signal N`` that :func:`stop_signal_of` reads.
-    """
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
-def stop_signal_of(exc: BaseException) -> int:
-    """Return the number of the signal behind a stop's ``KeyboardInterrupt``.
-
-    :func:`spin_once` and :func:`raise_stop` raise it with the text ``signal N``; Python's own
-    Ctrl-C handler gives no text: SIGINT.
-    """
-    text = str(exc)
-    if text.startswith("signal ") and text[7:].isdigit():
-        return int(text[7:])
-    return int(signal.SIGINT)
-
-
 def spin_once(executor: Any, timeout: float = 0.05) -> None:
-    """One executor step; raise ``KeyboardInterrupt`` if a stop signal has arrived."""
+    """One executor step; raise ``KeyboardInterrupt("signal N")`` if a stop signal has arrived.
+
+    (The text :func:`pam_control.stopping.stop_signal_of` reads.)
+    """
     if not _stop_signal:
         executor.spin_once(timeout_sec=timeout)
     if _stop_signal:

@@ -127,11 +127,9 @@ def run_graph(
     return outcomes
 
 
-def _progress(stream: Any, done: list[int] | None = None
-              ) -> Callable[[offline.RunOutcome], None]:
+def _progress(stream: Any, done: list[int]) -> Callable[[offline.RunOutcome], None]:
     def show(out: offline.RunOutcome) -> None:
-        if done is not None:
-            done[0] += 1
+        done[0] += 1
         m = out.metrics
         flag = f"  DIVERGED: {m['divergence_reason']}" if m["diverged"] else ""
         rmse = m["rmse"]

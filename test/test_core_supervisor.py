@@ -115,6 +115,41 @@ def test_reentry_after_a_stall_is_bumpless_and_blends_the_reference() -> None:
     assert e < 0.5  # tracking resumed
 
 
+@pytest.mark.parametrize("mode", ["smc", "rh_afsmc"])
+def test_a_first_sample_away_from_the_reference_blends_in_without_a_kick(mode: str) -> None:
+    """The loop's first sample comes 0.4 s into the sine: 9.5 deg from a joint at rest.
+
+    As through the graph when the controller process was starved at start-up (its first
+    command 0.73 s after the reference started: an 11 deg step, 120 kPa, the joint at
+    2,600 deg/s into the joint limit). Now the first entry goes on like a re-entry: ΔP = 0
+    held for the first sample (the joint's speed is not known yet), then the law takes over
+    from the joint with the reference blended from it.
+    """
+    loop = make_loop(mode, reentry_blend=0.5)
+    plant = Plant()
+    ticks = run(loop, plant, 80, 81)
+    assert ticks == [(HOLD, 0.0)]  # what the valves apply before any command: P0 both sides
+    assert loop.tick.fault == "late_start" and "-9.51 deg from the reference" in loop.tick.message
+    tick = loop.step(81 * T, plant.y[0])
+    assert tick.kind == COMMAND
+    assert abs(tick.y_ref - plant.y[0]) < 1e-6  # the reference starts at the joint
+    assert abs(tick.u) < 5.0
+    plant.apply(tick.u)
+    after = run(loop, plant, 82, 400)
+    du = [abs(b[1] - a[1]) for a, b in zip(after, after[1:], strict=False)]
+    assert max(du) < 10.0, f"a {max(du):.1f} kPa move in one sample"
+    assert not loop.stopped
+    assert abs(SineRef().lookup(399 * T, 400 * T)[0] - plant.y[0]) < 0.5  # tracking
+
+
+def test_a_first_sample_at_the_reference_starts_the_law_as_it_is() -> None:
+    """Within FIRST_ENTRY_OFFSET_DEG of the joint the first sample is the law's own step."""
+    loop = make_loop("afsmc", reentry_blend=0.5)
+    bare = build_joint_controller("afsmc")
+    y_now, y_next, _ = SineRef().lookup(0, T)
+    assert loop.step(0, 0.0).u == bare.step(0.0, y_now, y_next)
+
+
 class StallingRef(SineRef):
     """The sine, but from ``t_a`` to ``t_b`` [ns] no window covers: its last point is held."""
 
@@ -189,8 +224,10 @@ def test_joint_limit_stop_and_reset_refused_beyond_the_limit() -> None:
 
 
 def test_sustained_saturation_stops_the_loop() -> None:
-    loop = make_loop(saturation_stop=0.02, tracking_error_limit=math.inf)
-    kinds = [loop.step(k * T, -50.0).kind for k in range(6)]  # far below a 10 deg sine
+    loop = make_loop(saturation_stop=0.02, tracking_error_limit=math.inf, max_joint_speed=1e3,
+                     max_joint_accel=1e9)
+    assert loop.step(0, 0.0).kind == COMMAND  # the loop starts at the reference...
+    kinds = [loop.step(k * T, -50.0).kind for k in range(1, 7)]  # ... then far below the sine
     assert kinds[:3] == [COMMAND] * 3 and kinds[3] == STOP
     assert "saturated" in loop.stop_reason
 

@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -610,6 +611,58 @@ def test_a_longer_stall_on_a_starved_controller_does_not_swing_the_joint(
     graph, t_stop, speed = _stall_controller(graph_env, stall_s, starved=(3.0, 0.05, 0.015))
     print(f"peak joint speed after the stall: {speed:.0f} deg/s")
     _assert_rode_through(graph, speed, 200.0, since=t_stop + stall_s + 3.5)
+
+
+def test_a_controller_that_starts_after_the_reference_joins_it_without_a_kick(
+        graph_env: Any, capfd: Any, monkeypatch: Any) -> None:
+    """The controller process frozen from just before the reference's start for 0.6 s.
+
+    Its first sample with a reference then comes when y* has moved ~12 deg from the joint at
+    rest. Seen under a CPU hog (suite run 4 of the 668545e campaign; reproduced 4 times in 69
+    start-ups with injected stalls): the first command 0.46-1.37 s after the start, 7-19 deg
+    from y*; the law answered that step with 88-200 kPa, the joint swung at 510-2,650 deg/s,
+    once into the joint limit. Now the first entry blends from the joint (``late_start`` on
+    /diagnostics and in the log): the joint moves no faster than the sine, tracking follows.
+    """
+    import pam_control.launcher.graph as launcher
+
+    freeze_s = 0.6
+    trigger = launcher.call_trigger
+
+    def frozen_start(*args: Any, **kwargs: Any) -> bool:
+        child = graph.children["afsmc_controller"]
+        child.send_signal(signal.SIGSTOP)
+        times.append(time.time())
+        threading.Timer(freeze_s, child.send_signal, (signal.SIGCONT,)).start()
+        return trigger(*args, **kwargs)
+
+    monkeypatch.setattr(launcher, "call_trigger", frozen_start)
+    for attempt in range(1, STALL_ATTEMPTS + 1):
+        times: list[float] = []
+        with pytest.MonkeyPatch.context() as env:  # seen by the child processes only
+            for key, value in udp_ingress_env().items():
+                env.setenv(key, value)
+            graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
+                              frequency=0.5, amplitude_deg=20.0,
+                              namespace=f"/pam_late_{attempt}")
+        graph.start()
+        graph.spin_for(3.5)
+        t_start = times[0]
+        other = _uninjected_stall(graph, t_start + freeze_s, time.time())
+        if other is None:
+            break
+        print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs again")
+        graph.close()
+    else:
+        raise AssertionError(f"all {STALL_ATTEMPTS} attempts stalled beyond the injected one: "
+                             f"{other}")
+    speed = float(_true_speed(graph, t_start).max())
+    print(f"peak joint speed: {speed:.0f} deg/s")
+    # the 20 deg, 0.5 Hz sine moves at up to 63 deg/s (the blend adds at most reentry_speed);
+    # before, 457 and 675 deg/s in two idle runs
+    _assert_rode_through(graph, speed, 150.0, since=t_start + freeze_s + 1.5)
+    assert "deg from the reference (it started before the controller's first command)" in \
+        capfd.readouterr().err
 
 
 def test_a_stalled_reference_generator_is_rejoined_without_a_step(graph_env: Any) -> None:

@@ -330,14 +330,16 @@ def test_protective_stop_latches_until_reset(ros_context) -> None:
 def test_sustained_saturation_latches_the_protective_stop(ros_context) -> None:
     """A loop banging at the u_limit inside the joint limit (divergence) is stopped too."""
     r = Rig(ros_context, [("saturation_stop", 0.02),  # 4 samples
-                          ("tracking_error_limit", 1.5)])  # isolate this criterion
+                          ("tracking_error_limit", 1.5),  # isolate this criterion
+                          ("max_joint_speed", 1000.0), ("max_joint_accel", 1e6)])
     try:
         r.send_reference(r.origin)
         t = r.origin + 1_000_000
-        u = [r.sample(t + k * T_NS, 0.8) for k in range(5)]  # 0.8 rad off a 0.3 rad sine
-        assert all(abs(x) == pytest.approx(200e3) for x in u[:3]), u
+        u = [r.sample(t, 0.0)]  # the loop starts at the reference...
+        u += [r.sample(t + k * T_NS, 0.8) for k in range(1, 6)]  # ... then 0.8 rad off it
+        assert all(abs(x) == pytest.approx(200e3) for x in u[1:4]), u
         assert r.node.protective_stop
-        _assert_ramp(u[3:], u[2], _stop_step(r.node))  # the 4th saturated sample latched
+        _assert_ramp(u[4:], u[3], _stop_step(r.node))  # the 4th saturated sample latched
         assert spin_until(r.executor, lambda: any(
             "saturated" in d.message for d in r.diags), 2.0)
         res = r.call_reset()  # within the joint limit: reset is allowed
@@ -362,15 +364,16 @@ def test_no_reference_then_stale_reference(rig: Rig) -> None:
     assert rig.node.counters["no_reference"] == 1
     assert spin_until(rig.executor, lambda: any(
         d.level == bytes([1]) and "no reference" in d.message for d in rig.diags), 2.0)
-    # a short window (3 points = 10 ms), then samples beyond it: hold its last point
-    msg = window_msg(rig.origin, [0.0, 0.01, 0.02], [2.0, 2.0, 2.0])
+    # a short window (3 points = 10 ms), then samples beyond it: hold its last point (the
+    # first sample with it within FIRST_ENTRY_OFFSET_DEG of the joint: no start blend)
+    msg = window_msg(rig.origin, [0.0, 0.005, 0.01], [1.0, 1.0, 1.0])
     rig.send_reference(rig.origin, msg)
     rig.sample(rig.origin + T_NS, 0.0)
     assert rig.node.counters["reference_stale"] == 0
     rig.sample(rig.origin + 2 * T_NS, 0.0)
     assert rig.node.counters["reference_stale"] == 1
     assert spin_until(rig.executor, lambda: len(rig.states) == 2, 2.0)
-    assert rig.states[-1].data[1] == pytest.approx(0.02)
+    assert rig.states[-1].data[1] == pytest.approx(0.01)
     # wrong joint window rejected
     rig.send_reference(0, window_msg(rig.origin, [0.0, 0.1], [0.0, 0.0], joint="other"))
     assert rig.node.counters["reference_rejected"] == 1
@@ -395,7 +398,7 @@ def test_tracking_error_limit_latches_before_the_command_goes_out(ros_context) -
     try:
         r.send_reference(r.origin)
         t = r.origin + 1_000_000
-        u0 = r.sample(t, 0.05)  # close to the 0.3 rad sine: fine
+        u0 = r.sample(t, 0.0)  # at the 0.3 rad sine: fine
         assert not r.node.protective_stop
         u1 = r.sample(t + T_NS, 0.6)  # 0.6 rad off the reference near 0: beyond 0.2 rad
         assert r.node.protective_stop

@@ -129,13 +129,14 @@ def test_toy_mode_runs_through_the_node(ros_context: Any) -> None:
         window.points[1].time_from_start.sec = 1
         ref.publish(window)
         assert spin_until(ex, lambda: node.counters["references"] == 1, 2.0)
-        msg = JointState(name=["pam_joint"], position=[0.05])
+        # within FIRST_ENTRY_OFFSET_DEG (0.5 deg) of the reference: the law's own first step
+        msg = JointState(name=["pam_joint"], position=[0.092])
         msg.header.stamp = Time(sec=t0 // 10**9, nanosec=5_000_000)
         js.publish(msg)
         assert spin_until(ex, lambda: len(cmds) == 1, 2.0)
         # muscle 1's absolute set pressure: ambient + P0 (config/joint.yaml defaults) + dP
         assert cmds[0].fluid_pressure == pytest.approx(
-            101325.0 + 200e3 + 3.0 * 0.05 * 180.0 / math.pi * 1e3)
+            101325.0 + 200e3 + 3.0 * 0.008 * 180.0 / math.pi * 1e3)
         assert node.core.mode == "toy_p"
         res = node.set_parameters([Parameter("toy_p.kp", value=-1.0)])[0]
         assert not res.successful  # the mode's own spec validates it

@@ -85,6 +85,14 @@ SAME_COMMAND_KPA = 1e-6
 _ON_GRID, _OFF_GRID, _REENTER = 0, 1, 2  # sample timing seen by ControlLoop._admit
 _REENTRY_HISTORY = 4  # samples of the constant-speed history handed over at a re-entry
 
+FIRST_ENTRY_OFFSET_DEG = 0.5
+"""Largest offset |y* - y| [deg] at the loop's first sample that the law takes as it is.
+
+Beyond it the reference has moved away from the joint before the controller's first command
+(a controller that started, or was starved, after the reference generator: 0.73 s late on a
+loaded machine, an 11 deg step the rig-matched law answered with 120 kPa and the joint with
+2,600 deg/s into the joint limit), and the first entry blends from the joint like a re-entry."""
+
 COUNTERS: tuple[str, ...] = (
     "samples", "commands", "missed_samples", "restarts", "resyncs", "out_of_order",
     "nonfinite", "implausible", "no_reference", "reference_stale", "reference_early",
@@ -587,8 +595,11 @@ class ControlLoop:
     def _reentry(self, t_ns: int, y: float, y_ref: float, y_ref_next: float) -> bool:
         """Hand the loop to the controller from the measured motion and the applied command.
 
-        The first entry starts the controller afresh. Later ones (after a stall, a valve hold
-        or a reset) need the joint's speed as well as its angle: the joint may be swinging
+        The first entry starts the controller afresh; it takes the reference as it is while
+        that is within :data:`FIRST_ENTRY_OFFSET_DEG` of the joint (a reference that starts at
+        the joint, as the generator's start blend does), else it goes on like a re-entry from
+        the command the valves apply (none yet: ΔP = 0). Later ones (after a stall, a valve
+        hold or a reset) need the joint's speed as well as its angle: the joint may be swinging
         (a valve hold stops the pressures, not the joint). With the previous sample within
         ``max_sample_gap`` the speed is their difference; otherwise (a gap) False is returned
         and the caller holds the applied command for this sample, which then gives the speed
@@ -598,11 +609,16 @@ class ControlLoop:
         re-entry is not first braked to rest at the angle it happened to be at.
         """
         if not self.counters["commands"]:
-            self._reenter = False
-            self._hist = (None, None)
-            self._blend_t0 = 0
             self.controller.reset()
-            return True
+            if not self._blend_ns or abs(y - y_ref) <= FIRST_ENTRY_OFFSET_DEG:
+                self._reenter = False
+                self._hist = (None, None)
+                self._blend_t0 = 0
+                return True
+            self.tick.fault = "late_start"
+            self.tick.message = (f"first sample {y - y_ref:+.2f} deg from the reference (it "
+                                 "started before the controller's first command): blending "
+                                 "from the joint into it, not stepping to it")
         prev = self._hist[1]
         if prev is None or t_ns - prev[0] > self._max_gap_ns:
             return False

@@ -10,8 +10,10 @@ the 2 s after the start. Nothing is asserted.
 
 Measured on 2026-12-24 beside a pinned CPU hog (``taskset -c 1 python3 -c 'while True:
 pass'``), seed 11: before the first entry blended (a3577e9) 11 protective stops in 27
-start-ups and 15 peaks above 150 °/s (up to 2,892 °/s); with it 0 stops in 30 and 3 peaks
-above 150 °/s, all after stalls of 0.85 s and longer (304–583 °/s: see the README).
+start-ups and 15 peaks above 150 °/s (up to 2,892 °/s); with it (8563327) 0 stops in 30 and 3
+peaks above 150 °/s, all after freezes of 0.85 s and longer (304–583 °/s), which a moved held
+point of the stale reference caused; with that blended into as well, 0 stops and 0 peaks
+above 150 °/s in 30 (up to 92 °/s).
 
 Usage: ``./run.sh bench late_start [--runs 20] [--seed 11] [--min 0.2] [--max 1.0]``
 """
@@ -53,21 +55,26 @@ def main() -> int:
     import rclpy
     from pam_test_utils import udp_ingress_env
     from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
 
     import pam_control.launcher.graph as launcher
     from pam_control.core.state_layout import COL
     from pam_control.launcher.config import RunConfig
     from pam_control.nodes.runtime import make_executor
+    from pam_control.stopping import stop_signal_of
 
     os.environ.update(udp_ingress_env())  # the stall tests' profile: no SHM port to block on
     rng = np.random.default_rng(args.seed)
     context = Context()
-    rclpy.init(context=context)
+    # the launcher's handlers, not rclpy's: a stop ends the spin, then the graph is closed
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    launcher.install_stop_handlers()
     executor = make_executor("events", context)
     trigger = launcher.call_trigger
     results: list[tuple[float, bool, float]] = []
     print("| start-up | freeze | protective stop | peak joint speed |")
     print("|---|---|---|---|")
+    stopped_by = 0
     try:
         for k in range(args.runs):
             cfg = RunConfig(out="", plot=False, quiet=True, layout="processes", mode="rh_afsmc",
@@ -99,14 +106,18 @@ def main() -> int:
             results.append((freeze, stopped, peak))
             print(f"| {k + 1} | {freeze:.3f} s | {'**yes**' if stopped else 'no'} | "
                   f"{peak:.0f} °/s |", flush=True)
+    except KeyboardInterrupt as exc:
+        stopped_by = stop_signal_of(exc)
+        print(f"bench_late_start: stopped by {signal.Signals(stopped_by).name} after "
+              f"{len(results)} of {args.runs} start-ups", flush=True)
     finally:
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-        if results:
-            peaks = np.array([r[2] for r in results])
-            print(f"{len(results)} start-ups: {sum(r[1] for r in results)} protective stops, "
-                  f"{int((peaks > 150).sum())} peaks above 150 °/s (max {peaks.max():.0f} °/s)")
-    return 0
+    if results:
+        peaks = np.array([r[2] for r in results])
+        print(f"{len(results)} start-ups: {sum(r[1] for r in results)} protective stops, "
+              f"{int((peaks > 150).sum())} peaks above 150 °/s (max {peaks.max():.0f} °/s)")
+    return 128 + stopped_by if stopped_by else 0
 
 
 if __name__ == "__main__":

@@ -193,6 +193,55 @@ def test_a_reference_that_returns_after_a_hold_is_blended_into_not_stepped_to() 
     assert abs(y_refs[-1] - plant.y[0]) < 0.5
 
 
+class CatchingUpRef(SineRef):
+    """Stale from ``t_a``; from ``t_b`` a newer window, still stale; covering from ``t_d``.
+
+    The first windows end at ``t_a``, the newer one at ``t_c`` < ``t_b`` [ns]. What a
+    controller sees while it works through its backlog of windows after a stall of its own:
+    newer windows arrive, each still in the past, each holding a later last point.
+    """
+
+    def __init__(self, t_a: int, t_b: int, t_c: int, t_d: int) -> None:
+        self.t_a, self.t_b, self.t_c, self.t_d = t_a, t_b, t_c, t_d
+
+    def lookup(self, t_now: int, t_next: int) -> tuple[float, float, int]:
+        if t_now < self.t_a or t_now >= self.t_d:
+            return super().lookup(t_now, t_next)
+        held = super().lookup(*(2 * (self.t_a if t_now < self.t_b else self.t_c,)))[0]
+        return held, held, 2  # STALE
+
+
+def test_a_stale_reference_whose_held_point_moves_is_blended_into() -> None:
+    """A newer window that is still stale moves the held point by 9 deg: no step of y*.
+
+    Before, the loop took the new held point as it came (only a reference that covers the
+    sample again was blended into): a 9 deg step of the tracked reference in one sample;
+    through the graph, after a 0.89 s freeze of the controller at start-up, a 14 deg step,
+    a -157 kPa command and the joint at 499 deg/s.
+    """
+    ref = CatchingUpRef(400 * T, 500 * T, 490 * T, 560 * T)
+    loop = make_loop("rh_afsmc", ref=ref, tracking_error_limit=8.0 / DEG, reentry_blend=0.5,
+                     reentry_speed=0.5)
+    plant = Plant()
+    y_refs, us = [], []
+    for k in range(0, 900):
+        tick = loop.step(k * T, plant.y[0])
+        assert tick.kind == COMMAND, (k, loop.stop_reason)
+        if k == 500:
+            assert tick.fault == "reference_rejoined" and "still stale" in tick.message
+        y_refs.append(tick.y_ref)
+        us.append(tick.u)
+        plant.apply(tick.u)
+    held = [SineRef().lookup(t, t)[0] for t in (400 * T, 490 * T)]
+    assert abs(held[1] - held[0]) > 9.0  # how far the held point moved at sample 500
+    steps = [abs(b - a) for a, b in zip(y_refs[390:], y_refs[391:], strict=False)]
+    assert max(steps) < 0.5, f"y* stepped {max(steps):.2f} deg in one sample"
+    assert max(abs(b - a) for a, b in zip(us[390:], us[391:], strict=False)) < 10.0
+    assert loop.counters["reference_rejoins"] == 2  # the held point moved; covered again
+    assert y_refs[-1] == SineRef().lookup(899 * T, 900 * T)[0]
+    assert abs(y_refs[-1] - plant.y[0]) < 0.5
+
+
 def test_following_error_stop_is_checked_before_the_command_and_ramps() -> None:
     loop = make_loop(tracking_error_limit=5.0 / DEG, max_joint_speed=1e3, max_joint_accel=1e9,
                      stop_rate=50e3)

@@ -37,6 +37,8 @@ def _start(script: str, *args: str, log) -> subprocess.Popen:
     ("bench_latency.py", ("--only", "bare", "--layouts", "composed", "--duration", "60"),
      "bench_latency: 60 s per run", signal.SIGINT, 130,
      "bench_latency: stopped by SIGINT after 0 of 1 runs"),
+    ("bench_late_start.py", ("--runs", "5"), "|---|", signal.SIGINT, 130,
+     "bench_late_start: stopped by SIGINT after"),
     ("pam_control.launcher.identify", ("--offline", "--ros-args", "-p",
                                        "output.dir:={tmp}/grid"),
      "", signal.SIGTERM, 143, "identify: stopped by SIGTERM during the experiment"),

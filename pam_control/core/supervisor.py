@@ -322,6 +322,7 @@ class ControlLoop:
         self._blend_len = 1
         self._reenter = True
         self._stale_since: int | None = None
+        self._stale_held = math.nan
         self._ref_used: tuple[int, float, float] | None = None
         self.last_y = math.nan
 
@@ -415,6 +416,10 @@ class ControlLoop:
         if status == STALE:
             if self._stale_since is None:
                 self._stale_since = t_ns
+            elif abs(y_now - self._stale_held) > 1e-9:  # a newer window, but stale as well
+                self._rejoin(tick, t_ns, y_now, y_next, reentered=timing == _REENTER,
+                             still_stale=True)
+            self._stale_held = y_now
         elif self._stale_since is not None:
             self._rejoin(tick, t_ns, y_now, y_next, reentered=timing == _REENTER)
         if timing == _OFF_GRID and self._hist[1] is not None:
@@ -653,7 +658,7 @@ class ControlLoop:
         self._blend_len = max(self._blend_ns, round(1.5 * abs(d0) / self._reentry_speed_deg * 1e9))
 
     def _rejoin(self, tick: Tick, t_ns: int, y_now: float, y_next: float,
-                reentered: bool) -> None:
+                reentered: bool, still_stale: bool = False) -> None:
         r"""Blend from the held reference back into one that covers the sample again.
 
         While no window covers :math:`t_k + T` the loop holds the newest window's last point
@@ -668,9 +673,17 @@ class ControlLoop:
         :math:`\dot d(0) = v_p - \dot y^*(t_k)`, over at least ``reentry_blend`` and at the angle
         term's ``reentry_speed``. A re-entry at this sample blends from the joint's own motion
         already (``reentered``).
+
+        The same when the held point itself moves (``still_stale``): a controller working
+        through its backlog of windows after a stall of its own gets newer windows that are
+        still in the past, each holding a later last point. Taken as they came, measured through
+        the graph after a 0.89 s freeze of the controller at start-up: the held point went from
+        12.6 to -1.6 deg in one sample, a 14 deg step of the blended reference, a -157 kPa
+        command, the joint at 499 deg/s.
         """
         stale_s = (t_ns - (self._stale_since or t_ns)) * 1e-9
-        self._stale_since = None
+        if not still_stale:
+            self._stale_since = None
         prev = self._ref_used
         if reentered or prev is None or not self._blend_ns:
             return
@@ -684,8 +697,13 @@ class ControlLoop:
         self._start_blend(t_ns, d0, dv)
         self.counters["reference_rejoins"] += 1
         tick.fault = "reference_rejoined"
-        tick.message = (f"reference covers the sample again after {stale_s:.3f} s held: "
-                        f"blending {d0:+.2f} deg into it over {self._blend_len * 1e-9:.2f} s")
+        if still_stale:
+            tick.message = (f"a newer window, still stale after {stale_s:.3f} s, moved the held "
+                            f"point: blending {d0:+.2f} deg into it over "
+                            f"{self._blend_len * 1e-9:.2f} s")
+        else:
+            tick.message = (f"reference covers the sample again after {stale_s:.3f} s held: "
+                            f"blending {d0:+.2f} deg into it over {self._blend_len * 1e-9:.2f} s")
 
     def _reentry_hold(self, tick: Tick, t_ns: int, y: float) -> Tick:
         """Answer the first sample of a re-entry after a gap: the applied command, held."""

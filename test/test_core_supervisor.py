@@ -150,6 +150,20 @@ def test_a_first_sample_at_the_reference_starts_the_law_as_it_is() -> None:
     assert loop.step(0, 0.0).u == bare.step(0.0, y_now, y_next)
 
 
+def _tracked(loop: ControlLoop, plant: Plant, n: int) -> tuple[list, list, dict[int, str]]:
+    """Run samples 0 … n-1, every one a command; their y*, u and the rejoins' messages."""
+    y_refs, us, messages = [], [], {}
+    for k in range(n):
+        tick = loop.step(k * T, plant.y[0])
+        assert tick.kind == COMMAND, (k, loop.stop_reason)
+        if tick.fault == "reference_rejoined":
+            messages[k] = tick.message
+        y_refs.append(tick.y_ref)
+        us.append(tick.u)
+        plant.apply(tick.u)
+    return y_refs, us, messages
+
+
 class StallingRef(SineRef):
     """The sine, but from ``t_a`` to ``t_b`` [ns] no window covers: its last point is held."""
 
@@ -174,13 +188,7 @@ def test_a_reference_that_returns_after_a_hold_is_blended_into_not_stepped_to() 
     loop = make_loop(ref=ref, tracking_error_limit=8.0 / DEG, reentry_blend=0.5,
                      reentry_speed=0.5)
     plant = Plant()
-    y_refs, us = [], []
-    for k in range(0, 900):
-        tick = loop.step(k * T, plant.y[0])
-        assert tick.kind == COMMAND, (k, loop.stop_reason)
-        y_refs.append(tick.y_ref)
-        us.append(tick.u)
-        plant.apply(tick.u)
+    y_refs, us, _ = _tracked(loop, plant, 900)
     live = SineRef().lookup(480 * T, 480 * T)[0]
     assert abs(live - y_refs[479]) > 9.0  # what the reference moved on by meanwhile
     assert loop.counters["reference_rejoins"] == 1
@@ -223,15 +231,8 @@ def test_a_stale_reference_whose_held_point_moves_is_blended_into() -> None:
     loop = make_loop("rh_afsmc", ref=ref, tracking_error_limit=8.0 / DEG, reentry_blend=0.5,
                      reentry_speed=0.5)
     plant = Plant()
-    y_refs, us = [], []
-    for k in range(0, 900):
-        tick = loop.step(k * T, plant.y[0])
-        assert tick.kind == COMMAND, (k, loop.stop_reason)
-        if k == 500:
-            assert tick.fault == "reference_rejoined" and "still stale" in tick.message
-        y_refs.append(tick.y_ref)
-        us.append(tick.u)
-        plant.apply(tick.u)
+    y_refs, us, messages = _tracked(loop, plant, 900)
+    assert "still stale" in messages[500]
     held = [SineRef().lookup(t, t)[0] for t in (400 * T, 490 * T)]
     assert abs(held[1] - held[0]) > 9.0  # how far the held point moved at sample 500
     steps = [abs(b - a) for a, b in zip(y_refs[390:], y_refs[391:], strict=False)]

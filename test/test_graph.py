@@ -483,12 +483,7 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
     is closed and run again, up to :data:`STALL_ATTEMPTS` times.
     """
     for attempt in range(1, STALL_ATTEMPTS + 1):
-        with pytest.MonkeyPatch.context() as env:  # seen by the child processes only
-            for key, value in udp_ingress_env().items():
-                env.setenv(key, value)
-            graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
-                              frequency=0.5, amplitude_deg=20.0,
-                              namespace=f"/pam_stall_{attempt}")
+        graph = _stall_graph(graph_env, f"/pam_stall_{attempt}")
         graph.start()
         graph.spin_for(3.0)
         child = graph.children[target]
@@ -517,6 +512,19 @@ def _stall_controller(graph_env: Any, stall_s: float, starved: tuple[float, floa
         print(f"attempt {attempt}: {other}, not the injected stall: the scenario runs again")
         graph.close()
     raise AssertionError(f"all {STALL_ATTEMPTS} attempts stalled beyond the injected one: {other}")
+
+
+def _stall_graph(graph_env: Any, namespace: str) -> Graph:
+    """Build the stall tests' graph: processes layout, ``rh_afsmc``, the 20 deg 0.5 Hz sine.
+
+    Its child processes get the package's UDP-ingress Fast DDS profile (see
+    :func:`_stall_controller`).
+    """
+    with pytest.MonkeyPatch.context() as env:  # seen by the child processes only
+        for key, value in udp_ingress_env().items():
+            env.setenv(key, value)
+        return graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
+                         frequency=0.5, amplitude_deg=20.0, namespace=namespace)
 
 
 def _uninjected_stall(graph: Graph, since: float, t_end: float) -> str | None:
@@ -639,12 +647,7 @@ def test_a_controller_that_starts_after_the_reference_joins_it_without_a_kick(
     monkeypatch.setattr(launcher, "call_trigger", frozen_start)
     for attempt in range(1, STALL_ATTEMPTS + 1):
         times: list[float] = []
-        with pytest.MonkeyPatch.context() as env:  # seen by the child processes only
-            for key, value in udp_ingress_env().items():
-                env.setenv(key, value)
-            graph = graph_env(layout="processes", mode="rh_afsmc", trajectory="sine",
-                              frequency=0.5, amplitude_deg=20.0,
-                              namespace=f"/pam_late_{attempt}")
+        graph = _stall_graph(graph_env, f"/pam_late_{attempt}")
         graph.start()
         graph.spin_for(3.5)
         t_start = times[0]

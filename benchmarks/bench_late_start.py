@@ -69,7 +69,6 @@ def main() -> int:
     # the launcher's handlers, not rclpy's: a stop ends the spin, then the graph is closed
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     launcher.install_stop_handlers()
-    executor = make_executor("events", context)
     trigger = launcher.call_trigger
     results: list[tuple[float, bool, float]] = []
     print("| start-up | freeze | protective stop | peak joint speed |")
@@ -80,6 +79,9 @@ def main() -> int:
             cfg = RunConfig(out="", plot=False, quiet=True, layout="processes", mode="rh_afsmc",
                             trajectory="sine", frequency=0.5, amplitude_deg=20.0,
                             namespace=f"/late_{k}")
+            # one executor per graph: on a shared one rclpy's EventsExecutor ran a timer of
+            # the last start-up's (removed, destroyed) fake rig: InvalidHandle out of spin_once
+            executor = make_executor("events", context)
             graph = launcher.Graph(cfg, context, executor)
             freeze = float(rng.uniform(args.min, args.max))
             child = graph.children["afsmc_controller"]
@@ -100,6 +102,7 @@ def main() -> int:
             finally:
                 launcher.call_trigger = trigger
                 graph.close()
+                executor.shutdown()
             stopped = bool(rows.size and np.any(rows[:, COL.mode] < 0))
             after = truth[truth[:, 0] > t0, 1] if truth.size else np.array([np.nan])
             peak = float(np.max(np.abs(after))) * DEG_PER_RAD
@@ -111,7 +114,6 @@ def main() -> int:
         print(f"bench_late_start: stopped by {signal.Signals(stopped_by).name} after "
               f"{len(results)} of {args.runs} start-ups", flush=True)
     finally:
-        executor.shutdown()
         rclpy.try_shutdown(context=context)
     if results:
         peaks = np.array([r[2] for r in results])

@@ -115,6 +115,28 @@ def test_reentry_after_a_stall_is_bumpless_and_blends_the_reference() -> None:
     assert e < 0.5  # tracking resumed
 
 
+def test_a_reentry_takes_the_speed_over_at_least_0_8_periods() -> None:
+    """After a stall the sensor's catch-up pair 2.7 ms apart gives no speed: held over.
+
+    One ADC count over 2.7 ms reads as 24 deg/s; through the graph beside a CPU hog such a
+    pair gave 122 deg/s where the joint moved at about 75, the reference was blended from it
+    and the joint followed to 161 deg/s. The speed comes from the anchor and the next sample.
+    """
+    loop = make_loop(reentry_blend=0.5)
+    plant = Plant()
+    run(loop, plant, 0, 400)
+    anchor = loop.step(420 * T, plant.y[0])  # 100 ms stall: the first sample holds
+    assert anchor.kind == HOLD
+    close = loop.step(420 * T + 2_700_000, plant.y[0] + 0.066)  # one count, 2.7 ms later
+    assert close.kind == HOLD and close.u == anchor.u
+    tick = loop.step(420 * T + 7_300_000, plant.y[0] + 0.066)
+    assert tick.kind == COMMAND and loop.counters["restarts"] == 1
+    t = 420 * T + 7_300_000
+    y_now, y_next, _ = SineRef().lookup(t, t + T)
+    # the blend starts at the speed over the 7.3 ms from the anchor (9 deg/s), not 24 deg/s
+    assert loop._blend_dv == pytest.approx(0.066 / 7.3e-3 - (y_next - y_now) / 0.005)
+
+
 @pytest.mark.parametrize("mode", ["smc", "rh_afsmc"])
 def test_a_first_sample_away_from_the_reference_blends_in_without_a_kick(mode: str) -> None:
     """The loop's first sample comes 0.4 s into the sine: 9.5 deg from a joint at rest.

@@ -43,23 +43,32 @@ T_SETTLE = 2.0  # the sine starts at rest on the reference: 2 s covers the start
 
 @pytest.fixture
 def graph_env(ros_context: Any) -> Iterator[Any]:
-    """Build graphs on one context and executor; every graph is closed at teardown."""
+    """Build graphs on one context, each on its own executor; all are closed at teardown.
+
+    Its own executor: on one shared by the attempts of a scenario, rclpy's EventsExecutor ran
+    a timer of the last attempt's fake rig after that node was removed and destroyed
+    (``InvalidHandle`` out of ``spin_once`` while the next graph started; seen in stress runs
+    of many start-ups on one executor, 2026-12-24).
+    """
     from pam_control.nodes.runtime import make_executor
 
-    executor = make_executor("events", ros_context)
-    graphs: list[Graph] = []
-
-    def make(**kw: Any) -> Graph:
+    def make(executor: Any = None, **kw: Any) -> Graph:
+        """Build a graph of ``RunConfig(**kw)``, on ``executor`` if given (spun together)."""
         cfg = RunConfig(out="", plot=False, quiet=True, **kw)
+        if executor is None:
+            executor = make_executor("events", ros_context)
+            executors.append(executor)
         graph = Graph(cfg, ros_context, executor)
         graphs.append(graph)
         return graph
 
-    make.executor = executor  # type: ignore[attr-defined]
+    graphs: list[Graph] = []
+    executors: list[Any] = []
     yield make
     for graph in graphs:
         graph.close()
-    executor.shutdown()
+    for executor in executors:
+        executor.shutdown()
 
 
 def _tracking(graph: Graph) -> tuple[dict[str, float], np.ndarray]:
@@ -327,7 +336,7 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
     """Across processes: α = 1.2 is refused with a reason; a SIGKILLed controller -> P0/P0."""
     graph = graph_env(layout="processes", mode="smc", trajectory="sine", frequency=0.5,
                       amplitude_deg=20.0, namespace="/pam_kill")
-    executor = graph_env.executor
+    executor = graph.executor
     graph.start()
     graph.spin_for(1.5)
     result = _set_parameter(graph.node, executor, "afsmc_controller", "afsmc.alpha", 1.2)
@@ -374,7 +383,7 @@ def test_two_joints_in_two_namespaces_do_not_hear_each_other(graph_env: Any) -> 
     left = graph_env(namespace="/left_knee", mode="rh_smc", trajectory="sine", frequency=0.5,
                      amplitude_deg=10.0)
     right = graph_env(namespace="/right_knee", mode="rh_smc", trajectory="sine", frequency=0.8,
-                      amplitude_deg=25.0)
+                      amplitude_deg=25.0, executor=left.executor)  # both spun by left's
     left.start()
     right.start()
     left.spin_for(3.0)

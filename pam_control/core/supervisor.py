@@ -85,6 +85,14 @@ SAME_COMMAND_KPA = 1e-6
 _ON_GRID, _OFF_GRID, _REENTER = 0, 1, 2  # sample timing seen by ControlLoop._admit
 _REENTRY_HISTORY = 4  # samples of the constant-speed history handed over at a re-entry
 
+REENTRY_SPEED_BASELINE = 0.8
+"""Shortest stamp interval [periods] over which a re-entry takes the joint's speed.
+
+One ADC count of the paper rig (0.066 deg) over 2.7 ms reads as 24 deg/s: a re-entry that took
+the speed from a sensor's catch-up pair that close (measured through the graph beside a CPU
+hog: 122 deg/s where the joint moved at about 75) blended the reference from it, and the joint
+followed to 161 deg/s. A closer sample is held over and the speed taken at the next one."""
+
 FIRST_ENTRY_OFFSET_DEG = 0.5
 """Largest offset |y* - y| [deg] at the loop's first sample that the law takes as it is.
 
@@ -627,7 +635,7 @@ class ControlLoop:
         prev = self._hist[1]
         if prev is None or t_ns - prev[0] > self._max_gap_ns:
             return False
-        if 2 * (t_ns - prev[0]) < self._period_ns:  # too close for a speed: wait for the next
+        if t_ns - prev[0] < REENTRY_SPEED_BASELINE * self._period_ns:  # wait for the next
             self._keep_anchor = True
             return False
         v = (y - prev[1]) / ((t_ns - prev[0]) * 1e-9)  # deg/s

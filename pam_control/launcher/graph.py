@@ -128,7 +128,10 @@ class Graph:
     ``Graph(cfg, context, executor)`` creates the in-process nodes and starts the child
     processes of the ``processes`` layout; :meth:`start` configures and activates the drivers,
     waits until every topic is connected and starts the reference; :meth:`close` puts the
-    valves in their safe state and tears everything down (also after a failure).
+    valves in their safe state and tears everything down (also after a failure). Give each
+    graph its own executor: on one that an earlier, closed graph had used, rclpy's
+    EventsExecutor has run a timer of that graph's removed and destroyed fake rig
+    (``InvalidHandle`` out of ``spin_once``).
     """
 
     def __init__(self, cfg: RunConfig, context: Any, executor: Any) -> None:

@@ -614,12 +614,14 @@ class ControlLoop:
         the command the valves apply (none yet: ΔP = 0). Later ones (after a stall, a valve
         hold or a reset) need the joint's speed as well as its angle: the joint may be swinging
         (a valve hold stops the pressures, not the joint). With the previous sample within
-        ``max_sample_gap`` the speed is their difference; otherwise (a gap) False is returned
-        and the caller holds the applied command for this sample, which then gives the speed
-        at the next one. The controller takes over bumplessly from a history of constant
-        speed through the measured angle, and the reference is blended from the joint's angle
-        *and speed* into the commanded one (:meth:`_blend`): a joint that moves at
-        re-entry is not first braked to rest at the angle it happened to be at.
+        ``max_sample_gap`` (and at least :data:`REENTRY_SPEED_BASELINE` periods back) the speed
+        is their difference; otherwise (a gap) False is returned and the caller holds the
+        applied command for this sample, which then gives the speed at the next one (a sample
+        closer than the baseline is held over, keeping the anchor). The controller takes over
+        bumplessly from a history of constant speed through the measured angle, and the
+        reference is blended from the joint's angle *and speed* into the commanded one
+        (:meth:`_blend`): a joint that moves at re-entry is not first braked to rest at the
+        angle it happened to be at.
         """
         if not self.counters["commands"]:
             self.controller.reset()

@@ -576,15 +576,39 @@ def _assert_rode_through(graph: Graph, speed: float, bound: float, since: float)
     """No protective stop, peak joint ``speed`` [deg/s] under ``bound``, tracking after ``since``.
 
     Tracking: over 200 samples after ``since`` [s], 95 % of them within 1 deg; the valve
-    driver tracking.
+    driver tracking. On a failure the run's evidence is kept (:func:`_keep_evidence`).
     """
     rows = np.asarray(graph.recorder.rows, dtype=float)
-    assert np.all(rows[:, COL.mode] >= 0), "protective stop after the stall"
-    assert speed < bound, f"joint swung at {speed:.0f} deg/s after the stall"
-    late = rows[rows[:, COL.t_sample] > since]
-    err = np.abs(late[:, COL.e]) * DEG_PER_RAD
-    assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
-    assert graph.nodes["valve_driver"]._guard.state == "tracking"
+    try:
+        assert np.all(rows[:, COL.mode] >= 0), "protective stop after the stall"
+        assert speed < bound, f"joint swung at {speed:.0f} deg/s after the stall"
+        late = rows[rows[:, COL.t_sample] > since]
+        err = np.abs(late[:, COL.e]) * DEG_PER_RAD
+        assert late.shape[0] > 200 and np.percentile(err, 95) < 1.0, "tracking did not resume"
+        assert graph.nodes["valve_driver"]._guard.state == "tracking"
+    except AssertionError:
+        where = _keep_evidence(graph, rows)
+        if where:
+            print(f"evidence kept: {where} (./run.sh bench timing_replay reads its rows)")
+        raise
+
+
+def _keep_evidence(graph: Graph, rows: np.ndarray) -> str:
+    """Write a failed run's rows and the fake rig's true state to ``$PAM_TEST_EVIDENCE_DIR``.
+
+    Returns the file written, or "" without that variable (``tools/hog_suite.sh`` sets it per
+    run): a campaign's rare failure can then be looked at instead of guessed at (the 264 deg/s
+    swing of a starved controller in the campaign of cc2a1ce kept nothing).
+    """
+    out = os.environ.get("PAM_TEST_EVIDENCE_DIR")
+    if not out:
+        return ""
+    os.makedirs(out, exist_ok=True)
+    name = os.environ.get("PYTEST_CURRENT_TEST", "graph").split(" ")[0].split("::")[-1]
+    path = os.path.join(out, f"{name}_{time.time():.0f}.npz")
+    np.savez(path, rows=rows, true_theta=np.asarray(graph.recorder.true_theta, dtype=float),
+             true_omega=np.asarray(graph.recorder.true_omega, dtype=float))
+    return path
 
 
 def test_a_stalled_controller_resumes_tracking_without_a_stop(graph_env: Any) -> None:

@@ -7,7 +7,7 @@
 # HOG=burst it is two `tools/burst_load.py` processes instead (each about half a core, in
 # bursts of 5-50 ms: a shared machine's other work, unpinned). Every
 # run's exit code, duration and pytest result line go to <log dir>/summary.txt; the full output
-# of run i to <log dir>/run_i.txt. Runs continue after a failure; the exit code is the number
+# of run i to <log dir>/run_i.txt, the rows of a failed stall test to <log dir>/evidence_i/. Runs continue after a failure; the exit code is the number
 # of failed runs (0: all passed).
 set -uo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -34,7 +34,7 @@ echo "hog: $hog_cmd (pid $hog); $n runs of ./run.sh test in $here; $(date -u +%F
 failed=0
 for i in $(seq 1 "$n"); do
   start=$(date +%s)
-  (cd "$here" && ./run.sh test) > "$log/run_$i.txt" 2>&1
+  (cd "$here" && PAM_TEST_EVIDENCE_DIR="$log/evidence_$i" ./run.sh test) > "$log/run_$i.txt" 2>&1
   rc=$?
   [ "$rc" -eq 0 ] || failed=$((failed + 1))
   result="$(grep -E '^=+ .*(passed|failed|error).* in ' "$log/run_$i.txt" | tail -n1)"

@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 
-DEG_PER_RAD = 57.29577951308232
+from pam_control.core.units import DEG_PER_RAD  # noqa: E402
 
 
 def _freeze(child, seconds: float) -> None:
@@ -94,7 +94,6 @@ def main() -> int:
             try:
                 launcher.call_trigger = frozen_start
                 graph.start()
-                launcher.call_trigger = trigger
                 t0 = time.time()
                 graph.spin_for(2.0)
                 rows = np.asarray(graph.recorder.rows, dtype=float)

@@ -13,7 +13,9 @@ margins (a loaded 2-core machine): the assertions are about order and bounds, no
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 import threading
 import time
 import uuid
@@ -43,6 +45,15 @@ SPEED_LIMIT = 30.0  # deg/s: the driver's default stop_max_speed
 # kPa), so peaks up to ~45 deg/s were seen with the full suite running; hence 2x. A step
 # stop (today's main) gives > 1000 deg/s.
 RT_SPEED_BOUND = 2.0 * SPEED_LIMIT
+STARVED_GAP_S = 0.025
+"""An attempt whose executor (the driver's timers: its stop ramp writes every 5 ms) did not run
+for longer than this (5 periods, beyond the watchdog's 20 ms) is *starved*. Offline
+(``./run.sh bench stop_gaps``, 40 seeds): write gaps up to 30 ms in 10-30 % of the writes keep
+the watchdog stop from 50 kPa under 57 deg/s, gaps up to 60 ms reach 70 deg/s (8 of 40 above
+60); in the hog campaign of f390241 (run 3) this test measured 85 deg/s with a stall beyond the
+module's 100 ms deadline mid-ramp. Such an attempt measures the machine, not the stop."""
+STARVED_ATTEMPTS = 3
+"""Attempts of a stop-speed test when the bound is missed by a starved attempt only."""
 AT_REST = 3.0  # deg/s: the joint's largest speed while it tracks a constant dP from rest
 
 
@@ -140,6 +151,15 @@ class Rig:
                                      QOS_LATCHED)
         ctx_node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, QOS_STREAM)
         self.executor = SingleThreadedExecutor(context=ctx)
+        self.spins: list[float] = []  # monotonic time of every spin_once return
+        spin_once = self.executor.spin_once
+
+        def recorded_spin(timeout_sec: float | None = None) -> None:
+            spin_once(timeout_sec=timeout_sec)
+            self.spins.append(time.monotonic())
+
+        self.executor.spin_once = recorded_spin  # type: ignore[method-assign]
+        self.history: list[tuple[float, float, float]] = []  # every frame frames() returned
         self.executor.add_node(self.driver)
         self.executor.add_node(ctx_node)
         self.FluidPressure = FluidPressure
@@ -226,7 +246,35 @@ class Rig:
             if msg.arbitration_id == RPDO:
                 sp = decode_valve_setpoints(CFG, bytes(msg.data))
                 out.append((msg.timestamp, sp.p1_pa, sp.p2_pa))
+        self.history += out
         return out
+
+    def longest_spin_gap(self, since: float, ignore: tuple[float, float] | None = None) -> float:
+        """Longest time [s] the executor did not run after ``since`` (monotonic), up to now.
+
+        A gap overlapping ``ignore`` (an injected stall: nothing spins on purpose) is left out.
+        """
+        times = [since, *(t for t in self.spins if t > since), time.monotonic()]
+        return max((b - a for a, b in zip(times, times[1:], strict=False)
+                    if ignore is None or b < ignore[0] or a > ignore[1]), default=0.0)
+
+    def keep_evidence(self, name: str) -> str:
+        """Write the probe's speeds, the spins, the frames and states to ``$PAM_TEST_EVIDENCE_DIR``.
+
+        Returns the file written, or "" without that variable (``tools/hog_suite.sh`` sets it).
+        """
+        out = os.environ.get("PAM_TEST_EVIDENCE_DIR")
+        if not out:
+            return ""
+        self.frames()
+        os.makedirs(out, exist_ok=True)
+        path = os.path.join(out, f"{name}_{time.time():.3f}.npz")
+        samples = self.probe.samples if self.probe is not None else []
+        np.savez(path, speed=np.asarray(samples, dtype=float).reshape(-1, 2),
+                 spins=np.asarray(self.spins), frames=np.asarray(self.history).reshape(-1, 3),
+                 states=np.asarray(self.states, dtype=str),
+                 wall_minus_monotonic=time.time() - time.monotonic())
+        return path
 
     def close(self) -> None:
         if self.probe is not None:
@@ -245,6 +293,53 @@ def show(capfd: Any, text: str) -> None:
 
     with capfd.disabled():
         print(f"{sys._getframe(1).f_code.co_name}: {text}")
+
+
+class Starved(Exception):
+    """A stop-speed bound missed while the executor was starved (:data:`STARVED_GAP_S`)."""
+
+
+def check_stop_speed(rig: Any, peak: float, since: float, name: str,
+                     ignore: tuple[float, float] | None = None) -> None:
+    """Assert ``peak`` [deg/s] < :data:`RT_SPEED_BOUND`; a starved miss is :class:`Starved`.
+
+    ``since``: the monotonic start of the measured stop; ``ignore``: an injected stall's interval
+    (:meth:`Rig.longest_spin_gap`). A miss keeps the run's evidence (:meth:`Rig.keep_evidence`).
+    """
+    if peak < RT_SPEED_BOUND:
+        return
+    gap = rig.longest_spin_gap(since, ignore)
+    kept = rig.keep_evidence(name)
+    what = (f"peak joint speed {peak:.1f} deg/s, bound {RT_SPEED_BOUND:.0f}; the executor's "
+            f"longest gap {gap * 1e3:.0f} ms" + (f"; evidence kept: {kept}" if kept else ""))
+    if gap > STARVED_GAP_S:
+        raise Starved(what)
+    raise AssertionError(what)
+
+
+def rerun_when_starved(test: Any) -> Any:
+    """Run a stop-speed test up to :data:`STARVED_ATTEMPTS` times while it is :class:`Starved`.
+
+    An attempt that misses the bound without starvation fails at once; one within it passes.
+    Each starved attempt is printed (past pytest's capture); all of them starved fails.
+    """
+    @functools.wraps(test)
+    def run(**kwargs: Any) -> None:
+        misses = []
+        for attempt in range(1, STARVED_ATTEMPTS + 1):
+            try:
+                return test(**kwargs)
+            except Starved as exc:
+                misses.append(f"attempt {attempt}: {exc}")
+                kwargs["physics_rig"].close_all()
+                capfd = kwargs.get("capfd")
+                if capfd is not None:
+                    capfd.readouterr()  # a retry's log checks see its own output only
+                    with capfd.disabled():
+                        print(f"{test.__name__}: starved attempt {attempt}: {exc}")
+        pytest.fail("every attempt starved: " + "; ".join(misses))
+
+    return run
 
 
 def ramp_checks(frames: list[tuple[float, float, float]], start: float) -> float:
@@ -306,9 +401,13 @@ def physics_rig(ros_context: Any) -> Iterator[Any]:
         rigs.append(rig)
         return rig
 
+    def close_all() -> None:
+        while rigs:
+            rigs.pop().close()
+
+    make.close_all = close_all  # type: ignore[attr-defined]
     yield make
-    for rig in rigs:
-        rig.close()
+    close_all()
 
 
 # --- normal operation ----------------------------------------------------------------------
@@ -431,6 +530,7 @@ def test_vent_needs_the_module_fallback_to_agree(ros_context: Any) -> None:
 
 
 # --- fault injection: timing faults ----------------------------------------------------------
+@rerun_when_starved
 def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
         physics_rig: Any, capfd: Any) -> None:
     rig = physics_rig()
@@ -451,7 +551,7 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
     assert 1.2 <= t_safe - first_ramp[0] <= 2.5
     peak = rig.probe.peak(since=last)
     show(capfd, f"watchdog stop from 29.8 deg: peak joint speed {peak:.1f} deg/s")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, last, "watchdog_stop")
     # (a stall of this process beyond the module's deadline re-labels the ramp once: it then
     # continues from the module's fallback output, 'ramping' twice in a row)
     assert rig.settle(lambda: _state_names(rig)[-3:] == ["hold", "ramping", "safe"],
@@ -477,7 +577,7 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
     assert np.all((steps >= 0.0) & (steps <= 25e3 * MAX_STEP_S + CFG.pressure_pa_per_count)), dps
     peak = rig.probe.peak(since=t_resume)
     show(capfd, f"resume by slew: peak joint speed {peak:.1f} deg/s")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t_resume, "watchdog_resume")
 
 
 def test_fault_controller_stall_within_the_hold_resumes_bumplessly(physics_rig: Any) -> None:
@@ -505,6 +605,7 @@ def _module_dp(rig: Any) -> float:
     return 0.5 * (p1 - p2)
 
 
+@rerun_when_starved
 def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
         physics_rig: Any, capfd: Any) -> None:
     """The driver stalls 0.4 s in its stop ramp: it goes on from the module's fallback output.
@@ -522,6 +623,7 @@ def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
     n0, fallbacks = rig.module.timeouts, rig.driver.module_fallbacks  # set-up stalls count too
     t_stall = time.monotonic()
     time.sleep(0.4)  # nothing spins the driver: its process is stalled
+    t_back = time.monotonic()
     dp_module = _module_dp(rig)
     last_written = rig.driver._guard.applied_dp
     assert rig.module.timeouts == n0 + 1 and dp_module < last_written - 2e3  # the module went on
@@ -536,7 +638,7 @@ def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
     show(capfd, f"driver stall of 0.4 s mid-stop: module at {dp_module * 1e-3:.1f} kPa, driver "
          f"resumed at {dps[0] * 1e-3:.1f} kPa (its own pair {last_written * 1e-3:.1f}); peak "
          f"joint speed {peak:.1f} deg/s")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t_stall, "driver_stall_mid_stop", ignore=(t_stall, t_back))
     # the injected stall's fallback; a later stall of the machine beyond the module's deadline
     # falls back once more by the same path (a fresh-clone CI beside a hog: 2, 0.77 s later)
     assert fallbacks + 1 <= rig.driver.module_fallbacks <= fallbacks + 2
@@ -546,6 +648,7 @@ def test_fault_driver_stall_mid_stop_continues_from_the_modules_fallback(
     assert rig.driver._guard.latched is None  # not latched: the controller may come back
 
 
+@rerun_when_starved
 def test_fault_driver_stall_while_tracking_resumes_from_the_modules_fallback(
         physics_rig: Any, capfd: Any) -> None:
     """The driver stalls 0.4 s while tracking 50 kPa: commands resume from the module's output.
@@ -559,6 +662,7 @@ def test_fault_driver_stall_while_tracking_resumes_from_the_modules_fallback(
     n0, fallbacks = rig.module.timeouts, rig.driver.module_fallbacks  # set-up stalls count too
     t_stall = time.monotonic()
     time.sleep(0.4)  # the whole process (driver and controller) is stalled
+    t_back = time.monotonic()
     dp_module = _module_dp(rig)
     assert rig.module.timeouts == n0 + 1 and dp_module < 50e3 - 5e3
     rig.stream(50e3, 0.2)
@@ -573,12 +677,13 @@ def test_fault_driver_stall_while_tracking_resumes_from_the_modules_fallback(
     peak = rig.probe.peak(since=t_stall)
     show(capfd, f"driver stall of 0.4 s while tracking: module at {dp_module * 1e-3:.1f} kPa, "
          f"first write {dps[0] * 1e-3:.1f} kPa; peak joint speed {peak:.1f} deg/s")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t_stall, "driver_stall_tracking", ignore=(t_stall, t_back))
     # the injected stall's fallback; a later stall of the machine beyond the module's deadline
     # falls back once more by the same path (a fresh-clone CI beside a hog: 2, 0.77 s later)
     assert fallbacks + 1 <= rig.driver.module_fallbacks <= fallbacks + 2
 
 
+@rerun_when_starved
 def test_fault_deactivate_ramps_and_reactivation_recovers(physics_rig: Any, capfd: Any) -> None:
     rig = physics_rig()
     rig.start_at(-50e3)
@@ -592,7 +697,7 @@ def test_fault_deactivate_ramps_and_reactivation_recovers(physics_rig: Any, capf
     ramp_checks(frames, -50e3)
     peak = rig.probe.peak(since=t0)
     show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t0, "deactivate")
     spin_for(rig.executor, 0.05)
     assert {(p1, p2) for _, p1, p2 in rig.frames()} == {(P0, P0)}  # held while inactive
     rig.driver.trigger_activate()
@@ -636,6 +741,7 @@ def test_shutdown_ramp_is_compressed_to_shutdown_ramp_max(make_rig: Any) -> None
     (1e12, "refused_range", "non-physical"),
     ("future", "refused_future", "in the future"),
 ])
+@rerun_when_starved
 def test_fault_refused_command_leads_to_a_latched_controlled_stop(
         physics_rig: Any, capfd: Any, bad: Any, key: str, words: str) -> None:
     rig = physics_rig()
@@ -659,7 +765,7 @@ def test_fault_refused_command_leads_to_a_latched_controlled_stop(
     ramp_checks(frames, 50e3)
     peak = rig.probe.peak(since=t0)
     show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t0, key)
     assert rig.settle(lambda: rig.diag_says(key, words, "latched", level=b"\x02"), 2.0)
     assert words in capfd.readouterr().err
     assert rig.driver._guard.latched and key in rig.states[-1]
@@ -671,6 +777,7 @@ def test_fault_refused_command_leads_to_a_latched_controlled_stop(
     assert rig.settle(lambda: rig.driver.accepted == n + 1)
 
 
+@rerun_when_starved
 def test_fault_second_publisher_is_refused(physics_rig: Any, capfd: Any) -> None:
     from pam_control.nodes.qos import QOS_CONTROL
 
@@ -698,7 +805,7 @@ def test_fault_second_publisher_is_refused(physics_rig: Any, capfd: Any) -> None
     ramp_checks(moved, 50e3)
     peak = rig.probe.peak(since=t0)
     show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t0, "second_publisher")
     assert rig.settle(lambda: rig.diag_says("refused_publisher", "publishers"), 2.0)
     assert "/pam/rogue" in capfd.readouterr().err
     # recovery: rogue gone + re-activation
@@ -721,6 +828,7 @@ def test_fault_configured_owner_refuses_anyone_else(make_rig: Any) -> None:
     assert rig.driver.accepted == 0
 
 
+@rerun_when_starved
 def test_fault_protective_stop_service(physics_rig: Any, capfd: Any) -> None:
     from std_srvs.srv import Trigger
 
@@ -735,7 +843,7 @@ def test_fault_protective_stop_service(physics_rig: Any, capfd: Any) -> None:
     assert rig.wait_state("safe", 4.0)
     peak = rig.probe.peak(since=t0)
     show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t0, "stop_service")
     assert rig.settle(lambda: rig.diag_says("stop requested"), 2.0)
 
 
@@ -765,6 +873,7 @@ def test_fault_run_time_loosening_is_refused(make_rig: Any, capfd: Any) -> None:
     assert d._watchdog.timer_period_ns == 50_000_000
 
 
+@rerun_when_starved
 def test_fault_can_write_failure_stops_at_once(physics_rig: Any, capfd: Any) -> None:
     rig = physics_rig()
     rig.start_at(50e3)
@@ -788,7 +897,7 @@ def test_fault_can_write_failure_stops_at_once(physics_rig: Any, capfd: Any) -> 
     ramp_checks(rig.frames(), 50e3)
     peak = rig.probe.peak(since=t0)
     show(capfd, f"peak joint speed {peak:.1f} deg/s (before: {rig.rest_speed:.1f})")
-    assert peak < RT_SPEED_BOUND
+    check_stop_speed(rig, peak, t0, "can_write_failure")
     assert rig.settle(lambda: rig.diag_says("bus_error", "Transmit buffer full"), 2.0)
     assert "valve RPDO write failed" in capfd.readouterr().err
     assert rig.driver.bus_errors == 1

@@ -333,8 +333,14 @@ def _get_parameter(node: Any, executor: Any, target: str, name: str) -> Any:
 
 
 def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: Any) -> None:
-    """Across processes: α = 1.2 is refused with a reason; a SIGKILLed controller -> P0/P0."""
-    graph = graph_env(layout="processes", mode="smc", trajectory="sine", frequency=0.5,
+    """Across processes: α = 1.2 is refused with a reason; a SIGKILLed controller -> P0/P0.
+
+    The rig-matched SMC: the paper's SMC (this test's law before) inverts the sampling zero and
+    survives about 2.5 ms of sample->valve latency offline; this layout's p99 is 2.7 ms, and
+    beside the pinned hog a 20 ms controller stall 0.8 s into the start-up made it ring into a
+    joint-limit stop (the campaign of ddc2aef, run 2) before the kill this test is about.
+    """
+    graph = graph_env(layout="processes", mode="rh_smc", trajectory="sine", frequency=0.5,
                       amplitude_deg=20.0, namespace="/pam_kill")
     executor = graph.executor
     graph.start()

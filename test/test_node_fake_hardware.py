@@ -94,12 +94,18 @@ def test_the_true_state_is_stamped_when_the_physics_is(graph: Any) -> None:
     from pam_control.nodes.fake_hardware import FakeHardware
 
     fake = graph(FakeHardware)
-    fake.rig.advance(at=time.monotonic() + 0.02)  # the physics 20 ms ahead of now
-    ros_now = fake.get_clock().now().nanoseconds
+    t_state = time.monotonic() + 0.02
+    fake.rig.advance(at=t_state)  # the physics 20 ms ahead of now
+    # the stamp is the state's own time on the ROS clock: stamp - t_state = ROS - monotonic,
+    # whenever the node reads its clocks (a loaded machine may deschedule this test between
+    # its reads and the node's: 7 ms once beside a hog, when this compared with a later read)
+    m1 = time.monotonic()
+    ros_s = fake.get_clock().now().nanoseconds * 1e-9
+    m2 = time.monotonic()
     fake._publish_true_state()
     stamp = fake._msg.header.stamp
-    ahead = stamp.sec + 1e-9 * stamp.nanosec - ros_now * 1e-9
-    assert ahead == pytest.approx(0.02, abs=0.005)
+    offset = stamp.sec + 1e-9 * stamp.nanosec - t_state
+    assert ros_s - m2 - 0.001 <= offset <= ros_s - m1 + 0.001  # stamped at the clock read: -20 ms
 
 
 @pytest.mark.parametrize(("name", "value", "words"), [

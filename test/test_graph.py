@@ -355,28 +355,43 @@ def test_refused_parameter_and_killed_controller_leave_the_rig_safe(graph_env: A
     graph.spin_for(0.2)
     assert valve.accepted > accepted + 10, "the controller is not commanding"
     timeout = valve.get_parameter("command_timeout").value
-    trips_before = valve.watchdog_trips
+    trips_before, fallbacks_before = valve.watchdog_trips, valve.module_fallbacks
     graph.children["afsmc_controller"].send_signal(signal.SIGKILL)
     graph.children["afsmc_controller"].wait(timeout=10)
     last_command = time.monotonic()
     accepted = valve.accepted
     tripped_at = None
-    deadline = time.monotonic() + 2.0
-    while time.monotonic() < deadline and tripped_at is None:
+    deadline, spins, spun, longest_gap = time.monotonic() + 2.0, 0, time.monotonic(), 0.0
+    # 2 s and at least 100 spins: a test process starved through the 2 s still gets to see it
+    # (the campaign of a95bad9, run 13: no log line of a watchdog trip or a fallback in them)
+    while (time.monotonic() < deadline or spins < 100) and tripped_at is None:
         executor.spin_once(timeout_sec=0.001)
+        spins += 1
+        longest_gap, spun = max(longest_gap, time.monotonic() - spun), time.monotonic()
         if valve.accepted != accepted:  # commands still in flight before the kill
             accepted, last_command = valve.accepted, time.monotonic()
         # a stall of the (killed) controller just before the kill may have tripped it already:
         # then the driver is holding, and nothing comes that could make it track again
         if valve.watchdog_trips > trips_before or valve._guard.state in ("hold", "ramping"):
             tripped_at = time.monotonic()
+        # this process starved past the module's RPDO deadline (100 ms) before the watchdog
+        # ran: the module's own ramp took over, and the driver continued from its output
+        # (module_fallback; near ΔP = 0 it is at P0 already, so it never holds or ramps)
+        if valve.module_fallbacks > fallbacks_before:
+            tripped_at = time.monotonic()
+    by_module = valve.module_fallbacks > fallbacks_before
     assert tripped_at is not None, "the valve watchdog never tripped"
-    if valve.watchdog_trips > trips_before:
+    if valve.watchdog_trips > trips_before and not by_module and longest_gap <= 0.025:
         # the watchdog fires command_timeout after the last command; the allowance is for the
-        # executor's scheduling on a busy 2-core machine (this test spins with 1 ms granularity)
+        # executor's scheduling on a busy 2-core machine (this test spins with 1 ms granularity);
+        # an executor that did not run for 25 ms cannot time it (printed instead)
         assert tripped_at - last_command <= timeout + 0.030
-    # the watchdog holds the applied command, then ramps to P0 (a controlled stop: seconds)
-    assert valve._guard.state in ("hold", "ramping")
+    print(f"stop seen {(tripped_at - last_command) * 1e3:.0f} ms after the last command "
+          f"({'the module fell back first' if by_module else 'watchdog'}; longest executor "
+          f"gap {longest_gap * 1e3:.0f} ms)")
+    # the watchdog holds the applied command, then ramps to P0 (a controlled stop: seconds);
+    # after the module's fallback the driver's stop from the module's output may be over
+    assert valve._guard.state in ("hold", "ramping") + (("safe",) if by_module else ())
     deadline = time.monotonic() + 8.0
     while time.monotonic() < deadline and valve._guard.state != "safe":
         executor.spin_once(timeout_sec=0.01)

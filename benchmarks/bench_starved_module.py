@@ -140,7 +140,7 @@ def stop_with_stall(case: str, stall: float, at_pa: float) -> dict[str, float]:
             if time.monotonic() - t_poll >= POLL:
                 core.poll(time.monotonic_ns())
                 t_poll = time.monotonic()
-            if t_stall == math.inf and case != "none" and _dp(core.guard.applied) < at_pa:
+            if t_stall == math.inf and case != "none" and core.guard.applied_dp < at_pa:
                 t_stall = time.monotonic()
                 if case == "module after its deadline":
                     time.sleep(cfg.valve_rpdo_timeout_s + PERIOD)

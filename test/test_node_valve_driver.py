@@ -561,7 +561,7 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
     # recovery: the controller comes back at 10 kPa: the applied dP slews there (resuming)
     t_resume = time.monotonic()
     rig.frames()
-    n_states = len(rig.states)
+    n_states, fallbacks = len(rig.states), rig.driver.module_fallbacks
     end = time.monotonic() + 2.0  # 10 kPa at 25 kPa/s: 0.4 s, slower if commands come late
     while rig.driver._guard.state != "tracking" and time.monotonic() < end:
         rig.stream(10e3, 0.05)
@@ -569,12 +569,21 @@ def test_fault_watchdog_holds_then_ramps_to_p0_under_the_speed_limit(
     assert rig.settle(lambda: [s.split(":")[0] for s in rig.states[n_states:]][-2:]
                       == ["resuming", "tracking"], 2.0), rig.states[n_states:]
     assert rig.settle(lambda: rig.diag_says("resuming"), 2.0)
-    # a slew, not a step: every write moves dP by at most resume_rate x two periods (a late
+    # a slew, not a step: every write moves dP up by at most resume_rate x two periods (a late
     # write does not catch up; + one count of the frame's pressure_pa_per_count), 0 -> 10 kPa
-    dps = [0.5 * (p1 - p2) for _, p1, p2 in rig.frames()]
+    resumed = rig.frames()
+    dps = [0.5 * (p1 - p2) for _, p1, p2 in resumed]
     steps = np.diff(dps)
     assert dps[-1] == 10e3, dps
-    assert np.all((steps >= 0.0) & (steps <= 25e3 * MAX_STEP_S + CFG.pressure_pa_per_count)), dps
+    assert np.all(steps <= 25e3 * MAX_STEP_S + CFG.pressure_pa_per_count), dps
+    if np.any(steps < 0.0):
+        # down only when this process stalled beyond the module's deadline mid-slew: the module
+        # fell back, the driver went on from its output as a stop, then resumed (the hog
+        # campaign of 42fd03c, run 2); and no faster than a ramp
+        assert rig.driver.module_fallbacks > fallbacks, dps
+        assert_ramps_down(resumed[1:], resumed[0][0], dps[0])
+        show(capfd, f"resume interrupted by a module fallback: dP fell to {min(dps[1:]):.0f} Pa "
+             "on the way")
     peak = rig.probe.peak(since=t_resume)
     show(capfd, f"resume by slew: peak joint speed {peak:.1f} deg/s")
     check_stop_speed(rig, peak, t_resume, "watchdog_resume")

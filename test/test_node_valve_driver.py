@@ -820,6 +820,58 @@ def test_fault_second_publisher_is_refused(physics_rig: Any, capfd: Any) -> None
     assert rig.settle(lambda: rig.driver.accepted == n + 1)
 
 
+def test_tracking_reads_the_graph_only_every_tenth_poll(make_rig: Any) -> None:
+    """The one-owner check costs no graph query per command once the owner is confirmed."""
+    from pam_control.nodes.valve_driver import GRAPH_POLLS
+
+    rig = make_rig()
+    d = rig.driver
+    rig.track(10e3, 0.1)
+    assert rig.settle(lambda: d._core.owner.confirmed, 2.0)
+    assert d._core.owner.matched == 1  # the subscription's matched event (Iron and newer)
+    queries = []
+    for name in ("count_publishers", "get_publishers_info_by_topic"):
+        method = getattr(d, name)
+
+        def counted(*args: Any, _method: Any = method, _name: str = name) -> Any:
+            queries.append(_name)
+            return _method(*args)
+
+        setattr(d, name, counted)
+    n, polls = d.accepted, d._polls
+    rig.stream(10e3, 0.5)
+    commands, polls = d.accepted - n, d._polls - polls
+    assert commands >= 20 and d._guard.state == "tracking"
+    # before: one count per command and one graph listing per poll (100 Hz)
+    assert len(queries) <= polls // GRAPH_POLLS + 2, (len(queries), commands, polls)
+
+
+def test_second_publisher_is_refused_without_matched_events(
+        make_rig: Any, monkeypatch: Any) -> None:
+    """Where rclpy has no matched event (Humble) the graph is counted at every command."""
+    from pam_control.nodes import valve_driver
+    from pam_control.nodes.qos import QOS_CONTROL
+
+    monkeypatch.setattr(valve_driver, "SubscriptionEventCallbacks", None)
+    rig = make_rig()
+    assert rig.driver._core.owner.matched is None
+    rig.track(10e3, 0.1)
+    import rclpy
+
+    rogue_node = rclpy.create_node("rogue", context=rig.ctx, namespace="pam")
+    rig.executor.add_node(rogue_node)
+    try:
+        rogue = rogue_node.create_publisher(rig.FluidPressure, "pressure_command", QOS_CONTROL)
+        assert rig.settle(lambda: rig.driver.count_publishers("/pam/pressure_command") == 2,
+                          5.0)
+        rig.command(20e3, pub=rogue)
+        assert rig.settle(lambda: rig.driver._guard.latched is not None, 2.0)
+        assert "2 publishers on /pam/pressure_command" in rig.driver._guard.latched
+    finally:
+        rig.executor.remove_node(rogue_node)
+        rogue_node.destroy_node()
+
+
 def test_fault_configured_owner_refuses_anyone_else(make_rig: Any) -> None:
     rig = make_rig(command_owner="afsmc_controller")
     rig.command(1e3)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -103,6 +104,48 @@ def test_owner_lock_takes_the_first_publisher_and_keeps_it() -> None:
     assert "2 publishers on /t (/pam/ctrl, /x)" in two
     lock.release()
     assert lock.check([("/pam", "rogue", (3,))], "/t") is None  # a new activation
+
+
+def test_owner_lock_with_matched_events_reads_the_graph_only_after_a_change() -> None:
+    def no_graph() -> int:
+        raise AssertionError("the graph's count is not needed with matched events")
+
+    ctrl, rogue = ("/pam", "ctrl", (1, 2)), ("/pam", "rogue", (3,))
+    lock = OwnerLock(matched_events=True)
+    assert lock.needs_check(no_graph)  # nothing locked yet
+    assert lock.check([ctrl], "/t") is None and lock.locked and not lock.confirmed  # no event yet
+    assert lock.needs_check(no_graph)
+    lock.on_matched(1)
+    assert lock.needs_check(no_graph)  # the graph has not confirmed the match yet
+    assert lock.check([ctrl], "/t") is None and lock.confirmed
+    assert not lock.needs_check(no_graph)  # steady tracking: no graph query per command
+    lock.on_matched(2)  # a second publisher matched, the graph does not list it yet
+    assert lock.needs_check(no_graph)
+    fault = lock.check([ctrl], "/t")
+    assert fault is not None and "2 publishers matched on /t (the graph lists /pam/ctrl" in fault
+    assert "2 publishers on /t" in lock.check([ctrl, rogue], "/t")
+    lock.on_matched(1)
+    assert lock.check([ctrl], "/t") is None and not lock.needs_check(no_graph)
+    lock.on_matched(1)  # the owner restarted: a new publisher of the same name
+    assert "changed (now /pam/rogue)" in lock.check([rogue], "/t")
+    lock.release()
+    assert lock.needs_check(no_graph) and not lock.confirmed
+
+
+def test_owner_lock_without_matched_events_counts_the_graph_at_every_command() -> None:
+    counts: list[int] = []
+
+    def graph(n: int) -> Callable[[], int]:
+        def count() -> int:
+            counts.append(n)
+            return n
+        return count
+
+    lock = OwnerLock()
+    assert lock.matched is None and lock.needs_check(graph(1)) and counts == []  # not locked
+    assert lock.check([("/pam", "ctrl", (1,))], "/t") is None and lock.confirmed
+    assert not lock.needs_check(graph(1)) and counts == [1]
+    assert lock.needs_check(graph(2)) and counts == [1, 2]
 
 
 @pytest.mark.parametrize("owner", ["ctrl", "/pam/ctrl"])

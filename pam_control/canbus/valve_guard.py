@@ -368,11 +368,22 @@ class OwnerLock:
     ``/namespace/name``); empty: the first publisher seen after :meth:`release` owns the
     valves until the next :meth:`release` (deactivation). Publishers are
     ``(node_namespace, node_name, endpoint_gid)`` triples as the ROS graph lists them.
+
+    ``matched_events``: the node is told of every change of the publishers matched to its
+    subscription (:meth:`on_matched`, the subscription's matched event, Iron and newer). A
+    command then needs a look at the graph (:meth:`needs_check`) only after such a change,
+    until the graph agrees with the matched count; without them (Humble) the graph's count is
+    read at every command, as the graph is the only source.
     """
 
-    def __init__(self, owner: str = "") -> None:
+    def __init__(self, owner: str = "", matched_events: bool = False) -> None:
         self.owner = owner
         self.gid: tuple[int, ...] | None = None
+        self.matched: int | None = 0 if matched_events else None
+        """Publishers matched to the subscription (None: not reported by this ROS 2)."""
+        self.confirmed = False
+        """Whether the last :meth:`check` found the owner locked and the graph listing exactly
+        the ``matched`` publishers (reset by :meth:`on_matched`, :meth:`release`)."""
 
     @property
     def locked(self) -> bool:
@@ -382,16 +393,43 @@ class OwnerLock:
     def release(self) -> None:
         """Forget the owner (on activation: the next publisher takes the valves)."""
         self.gid = None
+        self.confirmed = False
+
+    def on_matched(self, count: int) -> None:
+        """Take the subscription's new matched count; the graph must confirm it again."""
+        self.matched = count
+        self.confirmed = False
+
+    def needs_check(self, graph_count: Callable[[], int]) -> bool:
+        """Whether the graph must be checked (:meth:`check`) before a command is taken.
+
+        Always while no owner is locked. With matched events: while the matched count is not
+        1 or the graph has not confirmed it since it changed. Without: when the graph counts
+        more than one publisher (``graph_count()``, called only then).
+        """
+        if self.gid is None:
+            return True
+        if self.matched is None:
+            return graph_count() > 1
+        return self.matched != 1 or not self.confirmed
 
     def check(self, publishers: Sequence[tuple[str, str, Sequence[int]]],
               topic: str) -> str | None:
-        """Return why ``publishers`` of ``topic`` are not the one owner, or None (locking it)."""
+        """Return why ``publishers`` of ``topic`` are not the one owner, or None (locking it).
+
+        More than one matched publisher is refused even while the graph still lists fewer
+        (its discovery can lag the match).
+        """
         names = [f"{ns.rstrip('/')}/{name}" for ns, name, _ in publishers]
-        if not publishers:
-            return None
+        matched = self.matched
         if len(publishers) > 1:
             return (f"{len(publishers)} publishers on {topic} ({', '.join(names)}): the valves "
                     "accept one owner only")
+        if matched is not None and matched > 1:
+            return (f"{matched} publishers matched on {topic} (the graph lists "
+                    f"{', '.join(names) or 'none'} so far): the valves accept one owner only")
+        if not publishers:
+            return None
         (_, name, gid_seq), full = publishers[0], names[0]
         gid = tuple(gid_seq)
         if self.owner:
@@ -401,6 +439,7 @@ class OwnerLock:
             return (f"the publisher of {topic} changed (now {full}): owner locked to the "
                     "first publisher until deactivation")
         self.gid = gid
+        self.confirmed = matched is None or matched == 1
         return None
 
 

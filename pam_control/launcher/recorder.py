@@ -34,7 +34,7 @@ class Recorder:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        from pam_control.nodes.qos import QOS_STREAM, steady_clock
+        from pam_control.nodes.qos import QOS_STREAM, steady_timer
 
         self.rows: deque[tuple[float, ...]] = deque(maxlen=max_rows)
         self.true_theta: deque[tuple[float, float]] = deque(maxlen=max_rows)
@@ -44,7 +44,7 @@ class Recorder:
                                  QOS_STREAM)
         node.create_subscription(JointState, "fake_hardware/true_state", self._on_true,
                                  QOS_STREAM)
-        self._progress_timer = node.create_timer(1.0, self._progress, clock=steady_clock())
+        self._progress_timer = steady_timer(node, 1.0, self._progress)
         self.started = time.monotonic()
 
     def _on_state(self, msg: Any) -> None:

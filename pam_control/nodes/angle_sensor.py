@@ -51,7 +51,7 @@ from pam_control.nodes.can_params import (
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, set_stamp, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, set_stamp, steady_timer
 from pam_control.nodes.runtime import run_node
 
 __all__ = ["MISS_KINDS", "PARAMS", "RAD_PER_COUNT", "AngleSensor", "main"]
@@ -175,8 +175,7 @@ class AngleSensor(ReleasingLifecycleNode):
         self._module = ModuleWatch(cfg, cfg.adc_node_id, p["heartbeat_timeout"])
         self._adc = AdcClient(cfg, decoder=self._decoder, on_frame=self._module.handle)
         self._pub = self.create_lifecycle_publisher(JointState, "joint_states", QOS_CONTROL)
-        self._housekeeping = self.create_timer(
-            HOUSEKEEPING_PERIOD, self._on_housekeeping, clock=steady_clock())
+        self._housekeeping = steady_timer(self, HOUSEKEEPING_PERIOD, self._on_housekeeping)
         self._state_label = "inactive"
         return _SUCCESS
 
@@ -195,8 +194,7 @@ class AngleSensor(ReleasingLifecycleNode):
             return _FAILURE
         self.sampler.restart()
         self._active = True
-        self._tick = self.create_timer(
-            self._params["sample_period"], self._on_tick, clock=steady_clock())
+        self._tick = steady_timer(self, self._params["sample_period"], self._on_tick)
         self._state_label = "active"
         return super().on_activate(state)
 

@@ -11,7 +11,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from pam_control.nodes.qos import QOS_STREAM, steady_clock
+from pam_control.nodes.qos import QOS_STREAM, steady_timer
 
 # As ints (the message constants are ``bytes``, which ``bytes([level])`` cannot take).
 OK = int.from_bytes(DiagnosticStatus.OK, "little")
@@ -45,9 +45,9 @@ class Diagnostics:
         self.name = f"{ns}/{node.get_name()}" if ns else node.get_name()
         self.fault_counts: dict[str, int] = {}
         self._last_fault: str | None = None
-        # A zero-argument callback: rclpy's EventsExecutor passes a TimerInfo to any timer
-        # callback that accepts an argument (it would land in ``override``).
-        self._timer = node.create_timer(period, self._periodic, clock=steady_clock())
+        # steady_timer calls ``_periodic()`` with no argument (a TimerInfo would land in
+        # ``override``)
+        self._timer = steady_timer(node, period, self._periodic)
 
     def fault(self, key: str, message: str, level: int = ERROR) -> None:
         """Count a fault under ``key``, log it (once per distinct message) and publish now."""

@@ -31,7 +31,7 @@ from pam_control.core.params import ParamSpec
 from pam_control.nodes.can_params import can_config, can_param_specs, open_can_bus
 from pam_control.nodes.diagnostics import ERROR, OK, WARN, Diagnostics
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_STREAM, set_stamp, steady_clock
+from pam_control.nodes.qos import QOS_STREAM, set_stamp, steady_timer
 from pam_control.nodes.runtime import run_node
 from pam_control.rig.cosim import RealtimeRig
 from pam_control.rig.physics import RigModel
@@ -137,8 +137,7 @@ class FakeHardware(Node):
         self._pub = self.create_publisher(JointState, "~/true_state", QOS_STREAM)
         self._timer = None
         if p["true_state_period"] > 0.0:
-            self._timer = self.create_timer(
-                p["true_state_period"], self._publish_true_state, clock=steady_clock())
+            self._timer = steady_timer(self, p["true_state_period"], self._publish_true_state)
         self._diag = Diagnostics(self, self._fill, hardware_id=(
             f"{p['can.interface']}:{p['can.channel']} (simulated rig '{p['preset']}')"))
         self.get_logger().info(

@@ -26,7 +26,7 @@ from pam_control.identify.params import IDENTIFY_PARAMS, cross_check
 from pam_control.identify.session import Session
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, stamp_to_ns, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, QOS_STREAM, stamp_to_ns, steady_timer
 
 __all__ = ["Identify", "NODE_NAME", "PARAMS"]
 
@@ -69,8 +69,7 @@ class Identify(Node):
             FluidPressure, "valve/applied",
             lambda m: self.session.applied_command(stamp_to_ns(m.header.stamp), m.fluid_pressure),
             QOS_STREAM)
-        self._timer = self.create_timer(SUPERVISION_PERIOD, self._supervise,
-                                        clock=steady_clock())
+        self._timer = steady_timer(self, SUPERVISION_PERIOD, self._supervise)
         self._diag = Diagnostics(self, self._fill)
 
     @property

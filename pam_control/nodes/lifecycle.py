@@ -23,14 +23,14 @@ class ReleasingLifecycleNode(LifecycleNode):
         """
         if self._advance():
             return
-        from pam_control.nodes.qos import steady_clock
+        from pam_control.nodes.qos import steady_timer
 
         def retry() -> None:
             if self._state_machine.current_state[1] not in ("unconfigured", "inactive") \
                     or self._advance():
                 timer.cancel()
 
-        timer = self.create_timer(self.AUTOSTART_RETRY, retry, clock=steady_clock())
+        timer = steady_timer(self, self.AUTOSTART_RETRY, retry)
 
     def _advance(self) -> bool:
         """Configure (if unconfigured) and activate; True once active."""

@@ -43,7 +43,7 @@ from pam_control.core.trajectory_input import Outcome
 from pam_control.core.units import DEG_PER_RAD
 from pam_control.nodes.diagnostics import LEVELS, Diagnostics
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, stamp_to_ns, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, stamp_to_ns, steady_timer
 from pam_control.nodes.runtime import run_node
 
 NODE_NAME = "reference_generator"
@@ -95,8 +95,7 @@ class ReferenceGenerator(Node):
         self.create_service(Trigger, "~/stop", lambda _, r: _answer(self.core.stop, r))
         self.create_service(Trigger, "~/realign", lambda _, r: _answer(self.core.realign, r))
         self.diagnostics = Diagnostics(self, self._fill_diagnostics, hardware_id=self._joint)
-        self._timer = self.create_timer(1.0 / self.params["publish_rate"], self.core.publish,
-                                        clock=steady_clock())
+        self._timer = steady_timer(self, 1.0 / self.params["publish_rate"], self.core.publish)
         if self.params["autostart"]:
             self.core.start()
 

@@ -46,14 +46,21 @@ from pam_control.nodes.can_params import can_config, can_config_error, can_param
 from pam_control.nodes.diagnostics import ERROR, LEVELS, WARN, Diagnostics, Throttle
 from pam_control.nodes.lifecycle import ReleasingLifecycleNode
 from pam_control.nodes.params import ParameterTable
-from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, set_stamp, steady_clock
+from pam_control.nodes.qos import QOS_CONTROL, QOS_LATCHED, QOS_STREAM, set_stamp, steady_timer
 from pam_control.nodes.runtime import run_node
+
+try:
+    from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
+except ImportError:  # Humble: rclpy.qos_event, and no matched event
+    SubscriptionEventCallbacks = UnsupportedEventTypeError = None  # type: ignore[assignment,misc]
 
 DESCRIPTION = ("Applies Eq. 1 (P1 = P0 + dP, P2 = P0 - dP) to pressure_command (ambient + P0 "
                "+ dP) from its one owner and writes the valve module over CAN; refusals, "
                "watchdog hold and controlled (speed-limited) stops to the safe state.")
 POLL_PERIOD = 0.01
 """Period [s] of draining received frames, heartbeat/owner checks and refreshing a held state."""
+GRAPH_POLLS = 10
+"""While tracking with a confirmed owner the graph is read every this many polls (100 ms)."""
 MEASURED = ("valve/muscle_1/pressure", "valve/muscle_2/pressure")
 """The module's measured pressures, absolute (one ``FluidPressure`` topic per muscle)."""
 _SUCCESS = TransitionCallbackReturn.SUCCESS
@@ -90,6 +97,7 @@ class ValveDriver(ReleasingLifecycleNode):
         self._out: dict[str, Any] = {}
         self._entities: list[tuple[Any, Any]] = []  # (destroy, entity) made on configure
         self._published_state, self._topic = "", ""
+        self._polls = 0
         self._throttle = Throttle(1.0)
         self._core = ValveDriverCore(ValveGuard(guard_config(p.values)), self,
                                      p["latency_window"])
@@ -126,12 +134,21 @@ class ValveDriver(ReleasingLifecycleNode):
         stamp = msg.header.stamp
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         now_ns = self._clock.now().nanoseconds
-        if self.count_publishers(self._topic) > 1 or not core.owner.locked:
-            if self._owner_refused():
-                return
+        if core.owner.needs_check(self._count_publishers) and self._owner_refused():
+            return
         if core.command(msg.fluid_pressure, stamp_ns, now_ns, stamp):
             core.latency.add(self._clock.now().nanoseconds - stamp_ns)
             self._watchdog.reset()
+
+    def _count_publishers(self) -> int:
+        return self.count_publishers(self._topic)
+
+    def _on_matched(self, status: Any) -> None:
+        """Check the publishers of ``pressure_command`` now: the matched ones changed."""
+        core = self._core
+        core.owner.on_matched(status.current_count)
+        if core.active and core.owner.locked:
+            self._owner_refused()
 
     def _owner_refused(self) -> bool:
         """Check the publishers of pressure_command against the one owner; refuse if not."""
@@ -145,8 +162,13 @@ class ValveDriver(ReleasingLifecycleNode):
     def _on_poll(self) -> None:
         core = self._core
         core.poll(self._clock.now().nanoseconds)
-        if core.active and core.guard.state == TRACKING and core.owner.locked:
-            self._owner_refused()
+        owner = core.owner
+        if core.active and core.guard.state == TRACKING and owner.locked:
+            self._polls += 1
+            # matched events report a new compatible publisher at once; the graph also lists
+            # incompatible ones, which the slower look finds
+            if owner.matched is None or not owner.confirmed or self._polls % GRAPH_POLLS == 0:
+                self._owner_refused()
 
     def _on_watchdog(self) -> None:
         self._watchdog.cancel()
@@ -211,6 +233,23 @@ class ValveDriver(ReleasingLifecycleNode):
         self.get_logger().info(message)
 
     # --- lifecycle ----------------------------------------------------------------------------
+    def _command_subscription(self) -> tuple[Any, bool]:
+        """Subscribe ``pressure_command``; with its matched event where this ROS 2 has one.
+
+        Returns the subscription and whether matched events are reported (Iron and newer;
+        Humble's ``SubscriptionEventCallbacks`` has no ``matched``).
+        """
+        if SubscriptionEventCallbacks is not None:
+            try:
+                events = SubscriptionEventCallbacks(matched=self._on_matched)
+                return self.create_subscription(
+                    FluidPressure, "pressure_command", self._on_command, QOS_CONTROL,
+                    event_callbacks=events), True
+            except (TypeError, UnsupportedEventTypeError):
+                pass
+        return self.create_subscription(FluidPressure, "pressure_command", self._on_command,
+                                        QOS_CONTROL), False
+
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Open the bus, configure the module (SDO); take the parameters; make the entities."""
         p = self._params
@@ -234,12 +273,9 @@ class ValveDriver(ReleasingLifecycleNode):
         self._out["valve/applied"] = self.create_publisher(FluidPressure, "valve/applied",
                                                            QOS_STREAM)
         self._out["valve/state"] = self.create_publisher(String, "valve/state", QOS_LATCHED)
-        sub = self.create_subscription(FluidPressure, "pressure_command", self._on_command,
-                                       QOS_CONTROL)
+        sub, matched_events = self._command_subscription()
         self._topic = sub.topic_name
-        self._stop_timer = self.create_timer(STOP_PERIOD, self._core.stop_tick,
-                                             clock=steady_clock())
-        self._stop_timer.cancel()
+        self._stop_timer = steady_timer(self, STOP_PERIOD, self._core.stop_tick, autostart=False)
         lifecycle_pub = self.destroy_lifecycle_publisher
         self._entities = [
             *((lifecycle_pub, self._out[name]) for name in MEASURED),
@@ -248,10 +284,9 @@ class ValveDriver(ReleasingLifecycleNode):
             (self.destroy_subscription, sub), (self.destroy_timer, self._stop_timer),
             (self.destroy_service, self.create_service(Trigger, "~/stop",
                                                        self._on_stop_service)),
-            (self.destroy_timer, self.create_timer(POLL_PERIOD, self._on_poll,
-                                                   clock=steady_clock()))]
+            (self.destroy_timer, steady_timer(self, POLL_PERIOD, self._on_poll))]
         self._core.attach(bus, cfg, ValveGuard(guard_config(p.values)),
-                          OwnerLock(p["command_owner"]), p["heartbeat_timeout"],
+                          OwnerLock(p["command_owner"], matched_events), p["heartbeat_timeout"],
                           self._clock.now().nanoseconds)
         self._state_label = "inactive"
         self.publish_state()
@@ -267,9 +302,8 @@ class ValveDriver(ReleasingLifecycleNode):
             self._diag.fault("activate_refused", self._activate_fault, ERROR)
         if not ok:
             return _FAILURE
-        self._watchdog = self.create_timer(p["command_timeout"], self._on_watchdog,
-                                           clock=steady_clock())
-        self._watchdog.cancel()
+        self._watchdog = steady_timer(self, p["command_timeout"], self._on_watchdog,
+                                      autostart=False)
         self._state_label = "active"
         self._diag.clear_last_fault()
         self.publish_state()

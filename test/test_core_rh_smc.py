@@ -22,7 +22,8 @@ from pam_control.core.robustness import closed_loop_radius, robustness_check
 
 T = 0.005
 LIMIT = {"horizon": 1, "moves": 1, "move_penalty": 0.0, "meas_noise": 0.0, "dead_time": 0.0,
-         "lag_tau": 0.0, "d_bound": math.inf, "k_sw": 0.5, "phi": 0.04, "leak": 0.0}
+         "lag_tau": 0.0, "d_bound": math.inf, "k_sw": 0.5, "phi": 0.04, "leak": 0.0,
+         "gain_memory": 0.0}
 
 
 def mixed(k: int) -> float:

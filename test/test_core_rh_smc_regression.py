@@ -7,7 +7,9 @@ The sequence exercises the filter, the adaptation (both weightings), dead time a
 disturbance models, saturation and the freeze, a hand-over (bumpless bias) and a resync.
 The filtered configurations were re-recorded once, on purpose, when ``resync`` began to shift
 the observer's whole output history instead of its newest output only (the stall fix: a
-shift of the newest output alone read as a jump of the joint's speed).
+shift of the newest output alone read as a jump of the joint's speed). The input-gain
+estimate (issue 10) is off in the older records (they did not change) and on in
+``rh_afsmc_gain_estimate``, recorded when it was introduced.
 """
 
 from __future__ import annotations
@@ -19,14 +21,16 @@ import pytest
 from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
 
 T = 0.005
+OFF = {"gain_memory": 0.0}  # the records before the input-gain estimate (issue 10)
 CONFIGS = {
-    "rh_afsmc": (make_rh_afsmc, {}),
-    "rh_smc": (make_rh_smc, {}),
+    "rh_afsmc": (make_rh_afsmc, OFF),
+    "rh_smc": (make_rh_smc, OFF),
     "rh_afsmc_delay_lag_equation": (make_rh_afsmc, {
         "dead_time": 0.01, "lag_tau": 0.02, "disturbance": "equation",
-        "update_weights": "current", "estimate_weights": "previous"}),
+        "update_weights": "current", "estimate_weights": "previous", **OFF}),
     "rh_smc_nofilter_delay": (make_rh_smc, {
-        "meas_noise": 0.0, "dead_time": 0.015, "horizon": 5, "moves": 3}),
+        "meas_noise": 0.0, "dead_time": 0.015, "horizon": 5, "moves": 3, **OFF}),
+    "rh_afsmc_gain_estimate": (make_rh_afsmc, {"dead_time": 0.01, "lag_tau": 0.02}),
 }
 # name: (sum u, sum |u|, sum s, sum of sum(D), sum bias [after each step], saturated steps)
 RECORD = {
@@ -39,6 +43,8 @@ RECORD = {
                                     -78.54430877374101, 42),
     "rh_smc_nofilter_delay": (7082.582450472039, 75713.38066368125, -179.4642903085246, 0.0,
                               -578.7481788366173, 242),
+    "rh_afsmc_gain_estimate": (47336.25478078778, 52284.432365325345, -269.37061748724767,
+                               75.35042938694656, -1373.881966204636, 101),
 }
 
 

@@ -252,7 +252,8 @@ _TIMED_USES = ("model.a", "model.b", "model.dead_time", "model.lag_tau", "u_limi
                "sample_period")
 
 _RH_OWN = ("horizon", "moves", "move_penalty", "k_sw", "alpha", "phi", "d_bound", "meas_noise",
-           "process_noise", "disturbance_noise", "leak")
+           "process_noise", "disturbance_noise", "leak", "gain_memory", "gain_min", "gain_max",
+           "gain_rate")
 """The receding-horizon law's own parameters exposed per mode (the rest come from the shared
 model and timing, or keep the law's defaults)."""
 
@@ -263,8 +264,8 @@ def _rh_specs(name: str, adaptive: bool) -> tuple[ParamSpec, ...]:
     info = {p.name: p for p in PARAMETERS}
     specs = []
     for key in _RH_OWN:
-        if key == "phi" and not adaptive:
-            continue
+        if not adaptive and (key == "phi" or key.startswith("gain_")):
+            continue  # the non-adaptive form: no fuzzy estimate, no gain estimate
         p = info[key]
         finite = math.isfinite(p.high)
         specs.append(ParamSpec(

@@ -18,6 +18,10 @@ with :math:`d = \mathrm{round}(T_d/T)` samples of dead time and the Tustin form 
 
 Law at tick k, after measuring :math:`y_k`:
 
+0. Input-gain estimate (``gain_memory`` > 0, :mod:`pam_control.core.gain_estimate`): the
+   model's input part :math:`b` is predicted as :math:`\hat\theta_k b`, :math:`\hat\theta`
+   from recursive least squares on :math:`y_k + \sum a_i y_{k-i} = \theta \sum b_j v_{k-j} + c`
+   (measured angles, bounded, rate-limited); the gain row K below is then :math:`K/\hat\theta`.
 1. Kalman filter (steady-state gain, ``meas_noise`` :math:`\sigma_n > 0`): observer-canonical
    state of Eq. 9 plus a random-walk equation-error state :math:`\hat w`
    (``disturbance_noise``); gives :math:`\hat y_k` and :math:`\hat w_k`. ``meas_noise = 0``:
@@ -43,9 +47,10 @@ Law at tick k, after measuring :math:`y_k`:
    applied: :math:`u_k = \mathrm{sat}(u_{k-1} + K^T(\hat s^0 - c\,\hat s^0_{k+d}))`, K the
    first row of :math:`(G^T G + \rho b_1^2 I)^{-1} G^T` (precomputed).
 
-With H = M = 1, :math:`\rho = 0`, no filter, :math:`T_d = \tau_v = 0` (so h = 1) this is
-Eq. 16 exactly (``test_core_rh_smc.py`` checks it to 1e-9 against ``make_afsmc``/``make_smc``
-for both Eq. 21 weightings). Causal, pure Python, never imports rclpy.
+With H = M = 1, :math:`\rho = 0`, no filter, no gain estimate, :math:`T_d = \tau_v = 0`
+(so h = 1) this is Eq. 16 exactly (``test_core_rh_smc.py`` checks it to 1e-9 against
+``make_afsmc``/``make_smc`` for both Eq. 21 weightings). Causal, pure Python, never imports
+rclpy.
 """
 
 from __future__ import annotations
@@ -69,6 +74,7 @@ from pam_control.core.controllers import (
     _check_inputs,
 )
 from pam_control.core.fuzzy import FuzzySystem
+from pam_control.core.gain_estimate import GainState, InputGainEstimator
 
 __all__ = [
     "PARAMETERS",
@@ -135,6 +141,10 @@ DEFAULT_PROCESS_NOISE = 0.01
 DEFAULT_DISTURBANCE_NOISE = 0.001
 DEFAULT_PHI_RH = DEFAULT_PHI
 DEFAULT_LEAK = 5.0
+DEFAULT_GAIN_MEMORY = 2.0
+DEFAULT_GAIN_MIN = 0.4
+DEFAULT_GAIN_MAX = 2.5
+DEFAULT_GAIN_RATE = 0.5
 
 PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("dead_time", 0.0, "regulator dead time T_d (rounded to samples)", "s", 0.0, 0.5),
@@ -166,6 +176,16 @@ PARAMETERS: tuple[ParamInfo, ...] = (
     ParamInfo("leak", DEFAULT_LEAK,
               "leakage of the consequents, D <- (1 - leak T) D before each update", "1/s",
               0.0, 1e3),
+    ParamInfo("gain_memory", DEFAULT_GAIN_MEMORY,
+              "memory of the online estimate of the plant's input gain over the model's "
+              "(RLS forgetting T/memory; 0: off, the identified gain as is)", "s", 0.0, 1e3),
+    ParamInfo("gain_min", DEFAULT_GAIN_MIN, "lower bound of the input-gain estimate", "-",
+              0.0, 1.0, open_low=True),
+    ParamInfo("gain_max", DEFAULT_GAIN_MAX, "upper bound of the input-gain estimate", "-",
+              1.0, 20.0),
+    ParamInfo("gain_rate", DEFAULT_GAIN_RATE,
+              "largest change of the input-gain estimate per second", "1/s", 0.0, 100.0,
+              open_low=True),
     ParamInfo("u_min", DEFAULT_U_MIN, "lower command limit", "kPa", -1e4, 1e4),
     ParamInfo("u_max", DEFAULT_U_MAX, "upper command limit", "kPa", -1e4, 1e4),
     ParamInfo("bumpless_tau", DEFAULT_BUMPLESS_TAU, "decay time of the hand-over bias", "s",
@@ -350,6 +370,10 @@ class RecedingHorizonSMC:
         disturbance: str = "output",
         estimate_weights: str = "current",
         leak: float = DEFAULT_LEAK,
+        gain_memory: float = DEFAULT_GAIN_MEMORY,
+        gain_min: float = DEFAULT_GAIN_MIN,
+        gain_max: float = DEFAULT_GAIN_MAX,
+        gain_rate: float = DEFAULT_GAIN_RATE,
     ) -> None:
         self._set_options(leak, dt, estimate_weights, disturbance, adaptive,
                           freeze_on_saturation, update_weights)
@@ -366,6 +390,9 @@ class RecedingHorizonSMC:
         self._c = 1.0 / (1.0 + self._k_sw)
         self._gain, self._bias_den = self._design()
         self._kf = self._kalman() if self._filter else ()
+        self._nominal = (self._b, self._bp, self._gain, self._bias_den)
+        self._gain_est = self._set_gain_estimate(gain_memory, gain_min, gain_max, gain_rate)
+        self._gain_frozen = False
         self.reset()
 
     # ------------------------------------------------------------ validation
@@ -453,6 +480,37 @@ class RecedingHorizonSMC:
         self._u_min, self._u_max = lo, hi
         self._bumpless_tau = _INFO["bumpless_tau"].check(bumpless_tau)
         self._bias_decay = math.exp(-self._dt / self._bumpless_tau)
+
+    def _set_gain_estimate(self, memory: float, low: float, high: float, rate: float
+                           ) -> InputGainEstimator | None:
+        """Check the input-gain estimate's settings; return it, or None (``memory = 0``)."""
+        memory = _INFO["gain_memory"].check(memory)
+        low = _INFO["gain_min"].check(low)
+        high = _INFO["gain_max"].check(high)
+        rate = _INFO["gain_rate"].check(rate)
+        if memory == 0.0:
+            return None
+        return InputGainEstimator(self._a, self._b, self._dt, memory, low, high, rate)
+
+    def _apply_gain(self, theta: float) -> None:
+        r"""Predict with the model's input part scaled by :math:`\theta`.
+
+        :math:`G` and the move penalty :math:`\rho b_1^2` both scale with the input gain, so
+        the first row of :math:`(G^T G + \rho b_1^2 I)^{-1} G^T` is the nominal one over
+        :math:`\theta`, as is the hand-over bias's sensitivity.
+        """
+        b, bp, gain, den = self._nominal
+        if theta == 1.0:
+            self._b, self._bp, self._gain, self._bias_den = b, bp, gain, den
+            return
+        self._b = tuple(theta * x for x in b)
+        self._bp = tuple(theta * x for x in bp)
+        self._gain = tuple(k / theta for k in gain)
+        self._bias_den = den / theta
+
+    def freeze_gain_estimate(self) -> None:
+        """Keep the input-gain estimate where it is (the robustness check's linearisation)."""
+        self._gain_frozen = True
 
     def _set_fuzzy(self, fuzzy: FuzzySystem | None, d0: Sequence[float] | None) -> None:
         """Check and store the fuzzy system and the initial consequents (boxed by the bound)."""
@@ -611,6 +669,9 @@ class RecedingHorizonSMC:
         self._u = 0.0
         self._u_unsat = 0.0
         self._match_pending = False
+        if self._gain_est is not None:
+            self._gain_est.reset()
+            self._apply_gain(1.0)
 
     def handover(self, y_past: Sequence[float], e_prev: float, u_past: Sequence[float]) -> None:
         r"""Take over the loop from another controller without a jump in the command.
@@ -634,7 +695,12 @@ class RecedingHorizonSMC:
         u_raw = list(as_finite_vector("u_past", u_past))
         e_f = as_finite("e_prev", e_prev)
         n, m, d = len(self._a), len(self._b), self._tm.d
+        kept = self._gain_est.state if self._gain_est is not None else None
         self.reset()
+        if self._gain_est is not None and kept is not None:
+            # the rig's gain is not the controller's: the estimate outlives a hand-over
+            self._gain_est.state = kept
+            self._apply_gain(kept.theta)
         yh = (y_raw + [y_raw[-1]] * n)[:n]
         # Replay the regulator model over the record, oldest first.
         depth = d + 1 + m + (int(math.ceil(5.0 * self._lag_tau / self._dt)) if self._tm.lag else 0)
@@ -677,6 +743,8 @@ class RecedingHorizonSMC:
         e_f = as_finite("e_prev", e_prev)
         if not self._started:
             return
+        if self._gain_est is not None:
+            self._gain_est.restart()
         delta = y_f - self._y_meas_prev
         if not self._filter:
             self._yh = [y + delta for y in self._yh]
@@ -716,6 +784,8 @@ class RecedingHorizonSMC:
         y_r = as_finite("y_ref_prev", y_ref_prev)
         if not (self._filter and self._started) or missed < 1:
             return False
+        if self._gain_est is not None:
+            self._gain_est.restart()
         nn, ap, bp = self._nstate, self._ap, self._bp
         pv = self._dh + (0.0 if self._output_dist else self._p_prev + self._bias_used)
         u = self._uh[0]
@@ -756,6 +826,9 @@ class RecedingHorizonSMC:
     def step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
         r"""One control period: measure :math:`y_k` [deg], return the applied :math:`u_k` [kPa].
 
+        With the input-gain estimate on, it is updated from :math:`y_k` first and the step
+        predicts with it (:mod:`pam_control.core.gain_estimate`).
+
         Raises
         ------
         NonFiniteMeasurementError
@@ -764,6 +837,24 @@ class RecedingHorizonSMC:
         """
         if not (math.isfinite(y) and math.isfinite(y_ref_now) and math.isfinite(y_ref_next)):
             _check_inputs(y, y_ref_now, y_ref_next)
+        est = self._gain_est
+        if est is None:
+            return self._step(y, y_ref_now, y_ref_next)
+        proposal: GainState | None = None
+        if self._started and not self._gain_frozen:
+            proposal = est.propose(y, self._vh)
+        if proposal is not None:
+            self._apply_gain(proposal.theta)
+        try:
+            u = self._step(y, y_ref_now, y_ref_next)
+        except NonFiniteMeasurementError:
+            self._apply_gain(est.theta)
+            raise
+        est.commit(proposal, y)
+        return u
+
+    def _step(self, y: float, y_ref_now: float, y_ref_next: float) -> float:
+        """:meth:`step` with the model's current input gain (inputs checked)."""
         if self._started:
             yh = self._yh
             e_prev = self._e_prev
@@ -981,8 +1072,13 @@ class RecedingHorizonSMC:
 
     @property
     def gain(self) -> np.ndarray:
-        """The precomputed gain row K (one entry per horizon sample) [kPa/deg]."""
+        """The gain row K (one entry per horizon sample) [kPa/deg], at the gain estimate."""
         return np.array(self._gain)
+
+    @property
+    def gain_estimate(self) -> float:
+        r""":math:`\theta`: the plant's input gain over the model's [-] (1 when off)."""
+        return self._gain_est.theta if self._gain_est is not None else 1.0
 
     @property
     def fuzzy(self) -> FuzzySystem:
@@ -1056,8 +1152,12 @@ def make_rh_afsmc(**kw: Any) -> RecedingHorizonSMC:
 
 
 def make_rh_smc(**kw: Any) -> RecedingHorizonSMC:
-    """Receding-horizon SMC (p_hat = 0; not the paper's law); ``phi`` is ignored."""
+    """Receding-horizon SMC (not the paper's law): no adaptation; ``phi`` is ignored.
+
+    ``p_hat = 0`` and the identified gain as is (``gain_memory`` 0 unless given).
+    """
     if "adaptive" in kw:
         raise ValueError("make_rh_smc() does not take 'adaptive' (it is always False)")
     kw.pop("phi", None)
+    kw.setdefault("gain_memory", 0.0)
     return RecedingHorizonSMC(adaptive=False, **kw)

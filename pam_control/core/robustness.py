@@ -142,10 +142,14 @@ def closed_loop_radius(make_controller: Callable[[], Any], a: Sequence[float],
     r"""Return the spectral radius of the linearised loop (controller from ``make_controller``).
 
     The controller must be non-adaptive (or is treated with :math:`\hat p = 0`); its
-    command limits are widened so that nothing saturates.
+    command limits are widened so that nothing saturates, and an input-gain estimate is
+    frozen at the identified gain.
     """
     ctrl = make_controller()
     ctrl._u_min, ctrl._u_max = -1e12, 1e12
+    freeze = getattr(ctrl, "freeze_gain_estimate", None)
+    if freeze is not None:  # linearised at the identified gain (the estimate starts there)
+        freeze()
     ctrl.step(0.0, 0.0, 0.0)  # leave the first-sample special case
     get, put = _state_access(ctrl)
     base = copy.deepcopy(ctrl)

@@ -950,8 +950,11 @@ def loop_status(loop: ControlLoop, since: Mapping[str, int], *, sample_age: floa
 def loop_values(loop: ControlLoop, counters: Mapping[str, int], latency_ms: Mapping[str, float],
                 cost_us: Mapping[str, float]) -> dict[str, Any]:
     """Return the ``/diagnostics`` values of the loop: mode, stop, counters, latency, cost."""
+    law = getattr(loop.controller, "active", None)
     return {
         "mode": getattr(loop.controller, "mode", ""), "protective_stop": loop.stopped,
+        # the rig's input gain over the identified model's (rig-matched laws; 1: as identified)
+        "gain_estimate": getattr(law, "gain_estimate", ""),
         **counters,
         "latency_p50_ms": latency_ms["p50"], "latency_p99_ms": latency_ms["p99"],
         "latency_max_ms": latency_ms["max"], "latency_n": latency_ms["n"],

@@ -62,7 +62,7 @@
       process_noise: 0.01           # [deg]
       disturbance_noise: 0.001      # [deg]
       leak: 5.0                     # [1/s]
-      gain_memory: 2.0              # [s] input-gain estimate (0: off)
+      gain_memory: 0.0              # [s] experimental input-gain estimate (0: off; e.g. 2)
       gain_min: 0.4
       gain_max: 2.5
       gain_rate: 0.5                # [1/s]

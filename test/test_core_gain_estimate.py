@@ -13,6 +13,7 @@ from pam_control.core.gain_estimate import GAIN_GATE_DEG, InputGainEstimator
 from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
 from pam_control.core.robustness import closed_loop_radius
 
+ON = {"gain_memory": 2.0}  # experimental, off by default
 T = 0.005
 
 
@@ -102,7 +103,7 @@ def closed_loop(ctrl: object, gain: float, steps: int = 4000) -> tuple[float, li
 
 @pytest.mark.parametrize("gain", [0.6, 1.4])
 def test_the_law_with_the_estimate_tracks_a_plant_whose_gain_is_off(gain: float) -> None:
-    with_estimate, thetas = closed_loop(make_rh_afsmc(), gain)
+    with_estimate, thetas = closed_loop(make_rh_afsmc(**ON), gain)
     identified, _ = closed_loop(make_rh_afsmc(gain_memory=0.0), gain)
     assert thetas[-1] == pytest.approx(gain, abs=0.05)
     assert with_estimate < 0.5 * identified
@@ -123,6 +124,13 @@ def test_handover_keeps_the_estimate_reset_forgets_it() -> None:
     np.testing.assert_allclose(ctrl.gain, make_rh_smc(gain_memory=2.0).gain)
 
 
+def test_the_estimate_is_off_by_default() -> None:
+    ctrl = make_rh_afsmc()
+    closed_loop(ctrl, 0.6, 1000)
+    assert ctrl.gain_estimate == 1.0
+    np.testing.assert_allclose(ctrl.gain, make_rh_afsmc().gain)
+
+
 def test_the_non_adaptive_form_adapts_nothing() -> None:
     assert make_rh_smc().gain_estimate == 1.0
     ctrl = make_rh_smc()
@@ -132,7 +140,7 @@ def test_the_non_adaptive_form_adapts_nothing() -> None:
 
 def test_the_gain_row_and_the_prediction_scale_with_the_estimate() -> None:
     """K(θ) = K(1)/θ: G and the move penalty ρ b1² both scale with the input gain."""
-    ctrl = make_rh_afsmc(dead_time=0.02, lag_tau=0.04)
+    ctrl = make_rh_afsmc(dead_time=0.02, lag_tau=0.04, **ON)
     scaled = make_rh_afsmc(dead_time=0.02, lag_tau=0.04, b=[0.6 * b for b in TABLE1_B],
                            gain_memory=0.0)
     ctrl._apply_gain(0.6)
@@ -149,7 +157,7 @@ def test_the_robustness_check_sees_the_law_at_the_identified_gain() -> None:
 
 
 def test_a_refused_step_leaves_the_estimate_as_it_was() -> None:
-    ctrl = make_rh_afsmc()
+    ctrl = make_rh_afsmc(**ON)
     closed_loop(ctrl, 0.8, 600)
     twin = copy.deepcopy(ctrl)
     with pytest.raises(ValueError):

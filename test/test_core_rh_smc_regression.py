@@ -21,7 +21,7 @@ import pytest
 from pam_control.core.rh_smc import make_rh_afsmc, make_rh_smc
 
 T = 0.005
-OFF = {"gain_memory": 0.0}  # the records before the input-gain estimate (issue 10)
+OFF = {"gain_memory": 0.0}  # the records before the input-gain estimate (issue 10; the default)
 CONFIGS = {
     "rh_afsmc": (make_rh_afsmc, OFF),
     "rh_smc": (make_rh_smc, OFF),
@@ -30,7 +30,8 @@ CONFIGS = {
         "update_weights": "current", "estimate_weights": "previous", **OFF}),
     "rh_smc_nofilter_delay": (make_rh_smc, {
         "meas_noise": 0.0, "dead_time": 0.015, "horizon": 5, "moves": 3, **OFF}),
-    "rh_afsmc_gain_estimate": (make_rh_afsmc, {"dead_time": 0.01, "lag_tau": 0.02}),
+    "rh_afsmc_gain_estimate": (make_rh_afsmc, {"dead_time": 0.01, "lag_tau": 0.02,
+                                               "gain_memory": 2.0}),
 }
 # name: (sum u, sum |u|, sum s, sum of sum(D), sum bias [after each step], saturated steps)
 RECORD = {

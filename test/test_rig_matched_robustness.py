@@ -7,15 +7,15 @@ must not diverge and keep the RMSE after settling below 5 deg.
 
 With :data:`~pam_control.core.rh_smc.ROBUST_SETTINGS` (the settings the identify tool
 recommends for a model that may be this far off) every corner holds. The tracking defaults
-do not: with the model's gain at x0.6 (the law then pushes 1.7 times too hard) they diverged
-in 2 of the 8 corners on ``realistic`` (with the dead time x0.5) before the input-gain
-estimate (issue 10); with it they diverge in 1 (dead time x0.5, lag x1.5: the joint hits
-its end stop 0.43 s after the start, before the rate-limited estimate has moved far, as
-without the estimate) and hold the other 15 of both rigs
-at RMSE 1.0-1.6 deg (before: 1.3-3.3 deg on ``slow``). The test pins that down, so a change
-of the defaults shows up here. On ``slow`` they hold all 8 since its identification excites
-the joint fully (a follow-up pilot); on the model of the under-excited experiment before
-they diverged in 2 (with the lag x1.5).
+do not: with the model's gain at x0.6 (the law then pushes 1.7 times too hard) they diverge
+in 2 of the 8 corners on ``realistic`` (with the dead time x0.5); the test pins that down
+too, so a change of the defaults shows up here. The experimental input-gain estimate (issue
+10, ``gain_memory`` > 0, off by default) holds one of the two (lag x0.5) and not the other
+(lag x1.5: the joint hits its end stop 0.43 s after the start, before the rate-limited
+estimate has moved far), and the other 14 corners of both rigs at RMSE 1.0-1.6 deg. On
+``slow`` the defaults hold all 8 since its identification excites the joint fully (a
+follow-up pilot); on the model of the under-excited experiment before they diverged in 2
+(with the lag x1.5).
 """
 
 from __future__ import annotations
@@ -60,12 +60,12 @@ def test_robust_settings_hold_every_corner_of_the_model_error_box(preset: str) -
 
 def test_tracking_defaults_miss_two_corners_with_too_low_a_model_gain() -> None:
     failed = [c for c in CORNERS if _run("realistic", *c)[0]]
-    assert failed == [(0.5, 1.5, 0.6)]
+    assert failed == [(0.5, 0.5, 0.6), (0.5, 1.5, 0.6)]
 
 
-def test_the_gain_estimate_holds_a_corner_the_identified_gain_alone_does_not() -> None:
-    """Dead time x0.5, lag x0.5, model gain x0.6 on ``realistic``: the input-gain estimate."""
-    corner = (0.5, 0.5, 0.6)
-    assert _run("realistic", *corner, **{"rh_afsmc.gain_memory": 0.0})[0]
-    diverged, rmse = _run("realistic", *corner)
+def test_the_gain_estimate_holds_one_of_them_and_misses_the_other() -> None:
+    """The experimental input-gain estimate (off by default) on those two corners."""
+    on = {"rh_afsmc.gain_memory": 2.0}
+    diverged, rmse = _run("realistic", 0.5, 0.5, 0.6, **on)
     assert not diverged and rmse < 2.0
+    assert _run("realistic", 0.5, 1.5, 0.6, **on)[0]

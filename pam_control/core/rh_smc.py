@@ -18,7 +18,8 @@ with :math:`d = \mathrm{round}(T_d/T)` samples of dead time and the Tustin form 
 
 Law at tick k, after measuring :math:`y_k`:
 
-0. Input-gain estimate (``gain_memory`` > 0, :mod:`pam_control.core.gain_estimate`): the
+0. Experimental, off by default: an input-gain estimate (``gain_memory`` > 0,
+   :mod:`pam_control.core.gain_estimate`): the
    model's input part :math:`b` is predicted as :math:`\hat\theta_k b`, :math:`\hat\theta`
    from recursive least squares on :math:`y_k + \sum a_i y_{k-i} = \theta \sum b_j v_{k-j} + c`
    (measured angles, bounded, rate-limited); the gain row K below is then :math:`K/\hat\theta`.
@@ -141,7 +142,7 @@ DEFAULT_PROCESS_NOISE = 0.01
 DEFAULT_DISTURBANCE_NOISE = 0.001
 DEFAULT_PHI_RH = DEFAULT_PHI
 DEFAULT_LEAK = 5.0
-DEFAULT_GAIN_MEMORY = 2.0
+DEFAULT_GAIN_MEMORY = 0.0  # experimental, off by default (control_law.md §11)
 DEFAULT_GAIN_MIN = 0.4
 DEFAULT_GAIN_MAX = 2.5
 DEFAULT_GAIN_RATE = 0.5
@@ -177,8 +178,9 @@ PARAMETERS: tuple[ParamInfo, ...] = (
               "leakage of the consequents, D <- (1 - leak T) D before each update", "1/s",
               0.0, 1e3),
     ParamInfo("gain_memory", DEFAULT_GAIN_MEMORY,
-              "memory of the online estimate of the plant's input gain over the model's "
-              "(RLS forgetting T/memory; 0: off, the identified gain as is)", "s", 0.0, 1e3),
+              "experimental: memory of an online estimate of the plant's input gain over the "
+              "model's (RLS forgetting T/memory, e.g. 2; 0: off, the identified gain as is)",
+              "s", 0.0, 1e3),
     ParamInfo("gain_min", DEFAULT_GAIN_MIN, "lower bound of the input-gain estimate", "-",
               0.0, 1.0, open_low=True),
     ParamInfo("gain_max", DEFAULT_GAIN_MAX, "upper bound of the input-gain estimate", "-",
